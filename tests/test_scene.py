@@ -198,13 +198,14 @@ def test_every_schema_key_is_accepted_somewhere():
               "load": {"strain": 0.1, "t_cold": 300, "t_hot": 310, "t_ref": 300, "h_wall": 1.0, "h_cold": 2.0,
                        "h_hot": "inf"},
               "solve": {"method": "newton", "tol": 1e-9, "max_iter": 5, "continuation": "none", "validity": 0.2},
-              "cma": {"c_sigma": "derived", "conductivity": "chan-tien"}}
+              "cma": {"c_sigma": "derived", "conductivity": "chan-tien"},
+              "model": {"contact": "Hertz"}}
     for table, keys in SCHEMA.items():
         if keys is None:
             continue
         assert set(values[table]) | ({"materials"} if table == "chain" else set()) == set(keys)
     s = Scene.from_dict(values)
-    assert s.n == 2 and s.h_cold == 2.0 and s.solve_options["max_iter"] == 5
+    assert s.n == 2 and s.h_cold == 2.0 and s.solve_options["max_iter"] == 5 and s.contact == "hertz"
     t = Scene.from_dict({**values, "chain": {"n": 2, "radius": 1e-3, "materials": ["Al", "PTFE"]}})
     assert t.material_names == ("Al", "PTFE")
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import chain, laws
+from .reduced import half_sum as _half_sum
 
 #: Fixed-point sweeps before a scene is handed to Newton.
 FIXED_POINT_ITERS = 40
@@ -136,14 +137,9 @@ def _geometry(P, T, E_star):
     """
     th = chain.thermal_growth(P, T)
     R_star = chain.effective_radii(P["radius"] + th)
-    c = laws.overlap_from_force(1.0, E_star, R_star)
+    c = chain.law_of(P).overlap(1.0, {"E_star": E_star, "R_star": R_star})
     need = P["strain"] * 2 * np.sum(P["radius"], axis=0) + 2 * np.sum(th, axis=0)
     return R_star, c, need
-
-
-def _half_sum(g):
-    """Total overlap with the two wall overlaps counted half (the length the chain takes up)."""
-    return g[0] / 2 + np.sum(g[1:-1], axis=0) + g[-1] / 2
 
 
 def force_at_temperatures(P: dict, T: np.ndarray, E_star=None) -> np.ndarray:
@@ -152,7 +148,7 @@ def force_at_temperatures(P: dict, T: np.ndarray, E_star=None) -> np.ndarray:
     E_star = moduli(P) if E_star is None else E_star
     _, c, need = _geometry(P, T, E_star)
     with np.errstate(invalid="ignore"):
-        F = (need / _half_sum(c)) ** 1.5
+        F = (need / _half_sum(c)) ** chain.law_of(P).power
     return np.where(need > 0, F, np.nan)
 
 
@@ -164,7 +160,7 @@ def state_from_force(P: dict, F: np.ndarray, T: np.ndarray, E_star=None) -> np.n
     """
     E_star = moduli(P) if E_star is None else E_star
     R_star, c, need = _geometry(P, T, E_star)
-    gamma = laws.overlap_from_force(F, E_star, R_star)
+    gamma = chain.law_of(P).overlap(F, {"E_star": E_star, "R_star": R_star})
     total = _half_sum(gamma)
     with np.errstate(invalid="ignore", divide="ignore"):
         gamma = gamma * np.where(total > 0, need / np.where(total > 0, total, 1.0), 1.0)
@@ -186,6 +182,7 @@ def fixed_point(P: dict, T0: np.ndarray, max_iter: int = FIXED_POINT_ITERS):
     """
     B = size(P)
     E_star = moduli(P)
+    law = chain.law_of(P)
     T = np.array(np.broadcast_to(T0, (P["radius"].shape[0], B)), dtype=float)
     it = np.zeros(B, dtype=np.int64)
     settled = np.zeros(B, dtype=bool)
@@ -205,8 +202,8 @@ def fixed_point(P: dict, T0: np.ndarray, max_iter: int = FIXED_POINT_ITERS):
             Ta = T[:, active]
             Ea = E_star if E_star.shape[1] == 1 else E_star[:, active]
             R_star, c, need = _geometry(Pa, Ta, Ea)
-            F = (need / _half_sum(c)) ** 1.5
-            G = conductances(Pa, laws.contact_radius_from_force(F, Ea, R_star))
+            F = (need / _half_sum(c)) ** law.power
+            G = conductances(Pa, law.radius_from_force(F, {"E_star": Ea, "R_star": R_star}))
             Q = dT[active] / np.sum(1 / G, axis=0)
             T_new = Pa["t_cold"] + np.cumsum(Q / G[:-1], axis=0)
             if any_insulated:

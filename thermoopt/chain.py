@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from . import laws
+from . import contacts, laws
 
 SCALARS = ("strain", "t_cold", "t_hot", "t_ref", "h_cold", "h_hot", "F_s", "Q_s", "ell", "T_s")
 ARRAYS = ("radius", "E", "nu", "k", "alpha")
@@ -59,6 +59,11 @@ def _lr(x):
         empty = type(x)(0, 1)
         return empty, empty
     return x[:-1], x[1:]
+
+
+def law_of(P):
+    """The contact law of a parameter mapping (Hertz unless the scene named another)."""
+    return P.get("law") or contacts.LAWS[contacts.DEFAULT]
 
 
 def thermal_growth(P, T):
@@ -126,11 +131,13 @@ def contact_state(w, T, P) -> dict:
         2 * (th[-1] + eps * Rr[-1] - w[-1]),
     )
     R_star = effective_radii(R)
-    a = laws.contact_radius(R_star, gamma)
-    F = laws.hertz_force(E_star, R_star, gamma)
+    law = law_of(P)
+    k = {"E_star": E_star, "R_star": R_star}
+    a = law.radius(gamma, k)
+    F = law.force(gamma, k)
     G = conductances(a, P, mc["k_star"])
     Q = G * (_cat(T, P["t_hot"]) - _cat(P["t_cold"], T))
-    energy = mc["half"] * laws.hertz_energy(E_star, R_star, gamma)
+    energy = mc["half"] * law.energy(gamma, k)
     return {"gamma": gamma, "a": a, "F": F, "G": G, "Q": Q, "R": R, "R_star": R_star,
             "E_star": E_star, "energy": energy}
 
@@ -164,6 +171,7 @@ def scales_for(scene) -> Scales:
     eps_s = max(scene.strain + float(np.mean(scene.alpha)) * theta, scene.strain)
     gamma_s = 2 * Rm * eps_s
     Eg = float(np.mean(laws.ghost_modulus(scene.E, scene.nu)))
+    # the scale is the elastic (Hertz) force of the affine overlap, whatever the law: it only sets units
     F_s = float(laws.hertz_force(Eg, Rm / 2, gamma_s))
     a = np.sqrt(gamma_s * scene.radius / 2)
     k = scene.k
@@ -180,6 +188,7 @@ def scales_for(scene) -> Scales:
 def parameters(scene, sc: Scales) -> dict:
     """The numeric parameter mapping ``P`` of a scene (walls with h = inf stay inf)."""
     P = {name: getattr(scene, name) for name in ("strain", "t_cold", "t_hot", "t_ref", "h_cold", "h_hot")}
+    P["law"] = contacts.get(scene.contact)
     P.update(F_s=sc.F_s, Q_s=sc.Q_s, ell=sc.ell, T_s=sc.T_s)
     for name in ARRAYS:
         P[name] = np.asarray(getattr(scene, name), dtype=float)
@@ -192,9 +201,10 @@ def parameter_vector(P: dict) -> np.ndarray:
     return np.concatenate([head] + [np.asarray(P[a], dtype=float) for a in ARRAYS])
 
 
-def unpack(p, n: int, perfect: tuple[bool, bool]) -> dict:
-    """Inverse of ``parameter_vector`` for a symbolic (or numeric) vector ``p``."""
+def unpack(p, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT) -> dict:
+    """Inverse of ``parameter_vector`` for a symbolic (or numeric) vector ``p``; ``law`` names the contact law."""
     P = {s: p[i] for i, s in enumerate(SCALARS)}
+    P["law"] = contacts.get(law)
     if perfect[0]:
         P["h_cold"] = math.inf
     if perfect[1]:
@@ -242,8 +252,8 @@ def residual_floor(w, T, P, c=None) -> float:
     w, T = np.abs(np.asarray(w, float)), np.abs(np.asarray(T, float))
     th = np.abs(thermal_growth(P, T)) + P["strain"] * P["radius"]
     size = _cat(w[0] + th[0], w[:-1] + w[1:] + th[:-1] + th[1:], w[-1] + th[-1])
-    gamma = np.maximum(c["gamma"], 1e-300)
-    fF = 1.5 * c["F"] / gamma * eps * 4 * size + 4 * eps * c["F"]
+    k_n = law_of(P).stiffness(c["gamma"], {"E_star": c["E_star"], "R_star": c["R_star"]})
+    fF = k_n * eps * 4 * size + 4 * eps * c["F"]
     temps = _cat(T, P["t_hot"]) + _cat(P["t_cold"], T)
     fQ = c["G"] * eps * 4 * temps + 4 * eps * np.abs(c["Q"])
     # axis 0: a batch of states (particles on axis 0, scenes on axis 1) gets one floor per scene

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from . import laws
-from .chain import conductances, effective_radii, material_constants, thermal_growth
+from . import contacts
+from .chain import conductances, effective_radii, law_of, material_constants, thermal_growth
 from .errors import ContactLost, ConvergenceError
 
 _FIXED_POINT_ITERS = 200
@@ -23,7 +23,11 @@ _EPS = np.finfo(float).eps
 
 
 class Constants:
-    """State-independent per-contact constants of a parameter set (moduli, conductivities)."""
+    """State-independent per-contact constants of a parameter set (moduli, conductivities) and its law.
+
+    The march needs a law that inverts force to overlap (``contacts.INVERTIBLE``);
+    where the law is also a power law the chain force at given temperatures is explicit.
+    """
 
     def __init__(self, P: dict):
         self.P = P
@@ -31,21 +35,52 @@ class Constants:
         self.E_star, self.k_star = mc["E_star"], mc["k_star"]
         self.growth = P["radius"] * P["alpha"]  # dR/dT (m/K)
         self.L0 = mc["L0"]
+        self.law = law_of(P)
 
     def radii(self, T):
         """Effective radius R* (m) of every contact at temperatures T."""
         P = self.P
         return effective_radii(P["radius"] + self.growth * (T - P["t_ref"]))
 
+    def overlaps(self, F, R_star):
+        """Overlap (m) of every contact when each carries force F (N)."""
+        return self.law.overlap(F, {"E_star": self.E_star, "R_star": R_star})
+
     def conductances(self, F, T, R_star=None):
         """Conductance (W/K) of every contact when each carries force F (N) (``R_star``: radii(T), if known)."""
-        a = laws.contact_radius_from_force(F, self.E_star, self.radii(T) if R_star is None else R_star)
+        a = self.law.radius_from_force(F, {"E_star": self.E_star, "R_star": self.radii(T) if R_star is None else R_star})
         return conductances(a, self.P, self.k_star)
+
+    def force_for_length(self, need: float, R_star) -> float:
+        """The force (N) at which the overlaps (walls counted half) add up to ``need`` (m) > 0.
+
+        Explicit for a power law (every overlap is c_j F^(1/power)); otherwise
+        the total overlap is monotone in F and the root is bracketed in log F.
+        """
+        if self.law.has(contacts.POWER_LAW):
+            c = self.overlaps(1.0, R_star)
+            return float((need / half_sum(c)) ** self.law.power)
+        total = lambda F: half_sum(self.overlaps(F, R_star)) - need
+        lo, hi = 1e-300, 1.0
+        while total(hi) < 0:
+            lo, hi = hi, hi * 1e3
+        for _ in range(200):  # bisection in log F: a factor 2^-200 of the bracket is far below rounding
+            mid = math.sqrt(lo * hi)
+            if not lo < mid < hi:
+                break
+            lo, hi = (mid, hi) if total(mid) < 0 else (lo, mid)
+        return hi
 
     def need(self, T):
         """Total overlap (m, walls counted half) the gap requires at temperatures T."""
         P = self.P
         return P["strain"] * self.L0 + 2 * float(np.sum(self.growth * (T - P["t_ref"])))
+
+
+def half_sum(g):
+    """Total overlap (m) with the two wall overlaps counted half: the length the chain gives up
+    (a wall moves by d while the sphere-ghost overlap changes by 2 d). Axis 0 is the contacts."""
+    return g[0] / 2 + np.sum(g[1:-1], axis=0) + g[-1] / 2
 
 
 def _constants(P, C):
@@ -84,8 +119,7 @@ def closure(F: float, Q: float, P: dict, T: np.ndarray, C: Constants | None = No
     """End conditions at the hot wall, scaled: (geometry, heat), and the profile T."""
     C = _constants(P, C)
     T, G, R_star = march(F, Q, P, T, C)
-    gamma = laws.overlap_from_force(F, C.E_star, R_star)
-    total = gamma[0] / 2 + gamma[1:-1].sum() + gamma[-1] / 2
+    total = half_sum(C.overlaps(F, R_star))
     c_geom = (total - C.need(T)) / (2 * P["ell"])
     c_heat = (G[-1] * (P["t_hot"] - T[-1]) - Q) / P["Q_s"]
     return np.array([c_geom, c_heat]), T
@@ -99,8 +133,8 @@ def state_from_force(F: float, T: np.ndarray, P: dict, C: Constants | None = Non
     rounding unit, which a long chain amplifies N-fold in its total length.
     """
     C = _constants(P, C)
-    gamma = laws.overlap_from_force(F, C.E_star, C.radii(T))
-    total = gamma[0] / 2 + gamma[1:-1].sum() + gamma[-1] / 2
+    gamma = C.overlaps(F, C.radii(T))
+    total = half_sum(gamma)
     if total > 0:
         gamma = gamma * (C.need(T) / total)
     th = thermal_growth(P, T)
@@ -124,11 +158,10 @@ def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) ->
     Raises ContactLost when the chain at these temperatures no longer spans the gap.
     """
     C = _constants(P, C)
-    c = laws.overlap_from_force(1.0, C.E_star, C.radii(T))
     need = C.need(T)
     if not need > 0:
         raise _lost(P, C, T, "at the chain's temperatures")
-    return float((need / (c[0] / 2 + c[1:-1].sum() + c[-1] / 2)) ** 1.5)
+    return C.force_for_length(need, C.radii(T))
 
 
 def series_heat(F: float, P: dict, T: np.ndarray, C: Constants | None = None):
@@ -331,8 +364,7 @@ def _bracket_force(P: dict, C: Constants) -> float:
         Q, T = heat_at_force(P["F_s"] * 1e-12, P, T, C)
         raise _lost(P, C, T, "at any temperatures between the walls, e.g. those with vanishing force")
     T_big = np.where(growth >= 0, t_hi, t_lo)  # each sphere at its largest: the smallest overlap per force
-    c_min = laws.overlap_from_force(1.0, C.E_star, C.radii(T_big))
-    F_max = (need_max / (c_min[0] / 2 + c_min[1:-1].sum() + c_min[-1] / 2)) ** 1.5
+    F_max = C.force_for_length(need_max, C.radii(T_big))
     s_max = math.log(2 * F_max / P["F_s"])
     first, closed_below = None, False
     for s in np.linspace(min(-30.0, s_max - 30), s_max, 43):

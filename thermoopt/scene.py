@@ -18,6 +18,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from . import contacts as contact_laws
 from .errors import InvalidScene
 from .materials import LIBRARY, Material, RANGES, lookup
 
@@ -53,6 +54,9 @@ SCHEMA: dict[str, dict[str, str] | None] = {
         "max_iter": "iteration limit, an integer, 1 <= max_iter <= 100000",
         "continuation": "one of " + ", ".join(CONTINUATION),
         "validity": "bound on a/R above which a validity warning is given, > 0",
+    },
+    "model": {
+        "contact": "contact law of every contact: " + ", ".join(contact_laws.LAWS) + " (default hertz)",
     },
     "cma": {
         "c_sigma": "stress constant: 'paper' (0.306), 'derived' (1/6) or a number > 0",
@@ -272,6 +276,7 @@ class Scene:
     ``t_ref``), ``E`` (Pa), ``nu``, ``k`` (W/(m K)), ``alpha`` (1/K). Loads:
     ``strain``, temperatures ``t_cold``, ``t_hot``, ``t_ref`` (K) and the wall
     coefficients ``h_cold``, ``h_hot`` (W/(m^2 K), ``inf`` for a perfect wall).
+    ``contact``: the contact law's name ([model] contact, default ``hertz``).
     ``solve_options``, ``cma_options``, ``sweep_table`` and ``data`` (the
     tables as given) are read-only mappings. ``replace`` makes a changed,
     re-validated copy.
@@ -296,6 +301,7 @@ class Scene:
     sweep_table: Mapping | None = field(repr=False)
     data: Mapping = field(repr=False)
     source: str | None = field(default=None, repr=False)
+    contact: str = contact_laws.DEFAULT
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -368,7 +374,7 @@ class Scene:
 
     @classmethod
     def _build(cls, data: dict, source: str | None) -> "Scene":
-        for name in ("chain", "load", "solve", "cma"):
+        for name in ("chain", "load", "solve", "cma", "model"):
             _check_keys(data.get(name, {}), name)
         for name, keys in REQUIRED.items():
             if name not in data:
@@ -433,6 +439,8 @@ class Scene:
             cma["c_sigma"] = _number(cma["c_sigma"], "cma.c_sigma", "'paper', 'derived' or a number > 0",
                                      lambda v: v > 0)
         cma["conductivity"] = _choice(cma["conductivity"], "cma.conductivity", CMA_CONDUCTIVITY)
+        contact = _choice(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
+                          tuple(contact_laws.LAWS))
         for a in arrays.values():
             a.setflags(write=False)
         radius.setflags(write=False)
@@ -440,7 +448,7 @@ class Scene:
         scene = cls(title=title, n=n, radius=radius, material_names=names, strain=strain,
                     t_cold=t_cold, t_hot=t_hot, t_ref=t_ref, h_cold=h_cold, h_hot=h_hot,
                     solve_options=_freeze(solve), cma_options=_freeze(cma), sweep_table=frozen.get("sweep"),
-                    data=frozen, source=source, **arrays)
+                    data=frozen, source=source, contact=contact, **arrays)
         _check_magnitudes(scene)
         return scene
 
@@ -615,7 +623,7 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
     if table not in SCHEMA or table == "sweep":
         hint = nearest(table, [t for t in SCHEMA if t != "sweep"])
         raise InvalidScene(f"unknown table {table!r} in key {key!r}" + (f"; did you mean '{hint}'?" if hint else "")
-                           + " (allowed: chain, load, solve, cma)", key=key)
+                           + " (allowed: chain, load, solve, model, cma)", key=key)
     if name not in SCHEMA[table]:
         exc = _unknown(name, f"[{table}]", SCHEMA[table])
         raise InvalidScene(exc.detail, key=key)

@@ -72,8 +72,8 @@ def sensitivities(result, quantities, parameters) -> dict:
         if q not in QUANTITIES:
             raise InvalidScene(f"unknown quantity {q!r}; allowed: {', '.join(QUANTITIES)}", key=q)
     scene = result.scene
-    n, perfect = casadi_system.structure(scene)
-    sys = casadi_system.system(n, perfect)
+    n, perfect, law = casadi_system.structure(scene)
+    sys = casadi_system.system(n, perfect, law)
     P = result.params
     w, T = result.state
     z = chain.join(w, T, P)

@@ -27,13 +27,13 @@ class ChainSystem:
     ``jac_z`` its sparse Jacobian; rootfinders and NLPs built on them, cached.
     """
 
-    def __init__(self, n: int, perfect: tuple[bool, bool]):
-        self.n, self.perfect = n, perfect
+    def __init__(self, n: int, perfect: tuple[bool, bool], law: str = "hertz"):
+        self.n, self.perfect, self.law = n, perfect, law
         self.n_p = len(chain.SCALARS) + len(chain.ARRAYS) * n
         Sym = ca.SX if n <= SX_LIMIT else ca.MX
         z = Sym.sym("z", 2 * n)
         p = Sym.sym("p", self.n_p)
-        P = chain.unpack(p, n, perfect)
+        P = chain.unpack(p, n, perfect, law)
         r = chain.scaled_residual(z, P)
         self.residual = ca.Function("residual", [z, p], [r], ["z", "p"], ["r"])
         self._z, self._p, self._r, self._P = z, p, r, P
@@ -101,13 +101,14 @@ class ChainSystem:
 
 
 @functools.lru_cache(maxsize=32)
-def system(n: int, perfect: tuple[bool, bool]) -> ChainSystem:
+def system(n: int, perfect: tuple[bool, bool], law: str = "hertz") -> ChainSystem:
     """The cached ``ChainSystem`` of a structure."""
-    return ChainSystem(n, perfect)
+    return ChainSystem(n, perfect, law)
 
 
-def structure(scene) -> tuple[int, tuple[bool, bool]]:
-    return scene.n, (math.isinf(scene.h_cold), math.isinf(scene.h_hot))
+def structure(scene) -> tuple[int, tuple[bool, bool], str]:
+    """What the CasADi functions depend on: (N, which walls are perfect, the contact law's name)."""
+    return scene.n, (math.isinf(scene.h_cold), math.isinf(scene.h_hot)), scene.contact
 
 
 def sensitivities_column(sys: ChainSystem, z: np.ndarray, p: np.ndarray, idx: int) -> np.ndarray:

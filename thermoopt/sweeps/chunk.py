@@ -131,7 +131,7 @@ def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int =
             pos = np.minimum(pos, len(s_) - 1)
             found = f_all[s_][order_[pos]] == seed_all[s_]
             seed_idx = np.where(found, order_[pos], -1)
-            sol = batch.solve(Pb, tol, seed_idx, sys=_system_getter(casadi_system, gscene.n, walls),
+            sol = batch.solve(Pb, tol, seed_idx, sys=_system_getter(casadi_system, gscene.n, walls, gscene.contact),
                               threads=threads)
             mine = s_ < len(sel)  # extra seeds are not rows of this chunk
             rows = sel[s_[mine]]
@@ -161,10 +161,10 @@ def _seed_of(flat: np.ndarray, n_last: int) -> np.ndarray:
     return flat - pos + near
 
 
-def _system_getter(casadi_system, n: int, walls: tuple):
+def _system_getter(casadi_system, n: int, walls: tuple, law: str):
     def get():
         with batch.casadi_lock():
-            return casadi_system.system(n, walls)
+            return casadi_system.system(n, walls, law)
 
     return get
 
