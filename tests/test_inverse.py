@@ -138,7 +138,7 @@ def test_data_jacobian_matches_finite_differences_of_independent_solves():
     data = synthetic(scene)
     meas = inverse.as_measurements(data)
     free = inverse.parse_free(scene, ["h_wall", "alpha"])
-    prob = inverse._Problem(scene, free, meas, 1e-12)
+    prob = inverse.Problem(scene, free, meas, 1e-12)
     s = np.array([math.log(5e4), 1.0])
     pt = prob.point(s)
     prob.differentiate(pt)

@@ -1,5 +1,5 @@
 """thermoopt: steady thermo-mechanical equilibrium of confined chains of Hertzian spheres."""
-from . import contacts
+from . import contacts, registry
 from .errors import (ContactLost, ConvergenceError, InvalidData, InvalidScene, NoEquilibrium,
                      ThermooptError)
 from .materials import LIBRARY, Material

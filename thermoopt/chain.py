@@ -17,10 +17,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from . import contacts, laws
+from . import contacts, laws, registry
 
-SCALARS = ("strain", "t_cold", "t_hot", "t_ref", "h_cold", "h_hot", "F_s", "Q_s", "ell", "T_s")
-ARRAYS = ("radius", "E", "nu", "k", "alpha")
+#: The layout of the parameter vector: the registry's scalar slots and the solver's scales, then per-particle arrays.
+SCALARS = registry.SCALAR_SLOTS + ("F_s", "Q_s", "ell", "T_s")
+ARRAYS = registry.ARRAY_SLOTS
 
 
 def _cat(*parts):

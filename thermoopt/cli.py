@@ -19,8 +19,9 @@ import sys
 import warnings
 
 from . import __version__
-from .errors import InvalidData, InvalidScene, NoEquilibrium
-from .scene import CONTINUATION, METHODS, Scene, parse_value
+from .errors import InvalidData, InvalidScene, NoEquilibrium, UsageError
+from .overrides import load_scene
+from .scene import CONTINUATION, METHODS, Scene
 
 #: Feature modules that add a subcommand each.
 PLUGINS = ("thermoopt.sweeps", "thermoopt.inverse", "thermoopt.studies")
@@ -50,10 +51,6 @@ strings, lists, inline tables, inf), e.g. --set load.h_wall=inf,
 exit status: 0 solved; 2 invalid scene or arguments (one line naming the
 file, the key and the allowed range); 3 no equilibrium (the reason).
 """
-
-
-class UsageError(Exception):
-    """A bad command-line argument that is not a scene key (e.g. an unwritable output path): exit 2."""
 
 
 # ------------------------------------------------------------------ parser
@@ -146,41 +143,6 @@ def run_solve(args) -> int:
         for w in data.get("warnings", []):
             print(f"warning: {w}", file=sys.stderr)
     return 0
-
-
-def load_scene(path: str, sets: list[str], flags: dict | None = None) -> Scene:
-    """The scene in ``path`` with ``--set KEY=VALUE`` overrides (and flag overrides) applied.
-
-    An error caused by an override names the override as well as the file.
-    """
-    scene = Scene.from_toml(path)
-    overrides = {}
-    for item in sets:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise InvalidScene(f"--set {item!r}: expected KEY=VALUE, e.g. --set load.t_hot=900")
-        overrides[key.strip()] = parse_value(value.strip())
-    for key, value in (flags or {}).items():
-        if value is not None:
-            overrides[key] = parse_value(value)
-    if not overrides:
-        return scene
-    try:
-        return scene.replace(overrides)
-    except InvalidScene as exc:
-        culprit = [f"{k}={v}" for k, v in _given(sets, flags).items() if exc.key and exc.key.startswith(k)]
-        where = f"{path} with --set {culprit[0]}" if culprit else f"{path} with its overrides"
-        raise InvalidScene(exc.detail, key=exc.key, source=where) from None
-
-
-def _given(sets: list[str], flags: dict | None) -> dict:
-    """The overrides as the user typed them (key -> text), for error messages."""
-    out = {}
-    for item in sets:
-        key, _, value = item.partition("=")
-        out[key.strip()] = value.strip()
-    out.update({k: v for k, v in (flags or {}).items() if v is not None})
-    return out
 
 
 def _solve_model(scene: Scene, model: str):

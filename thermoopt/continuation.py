@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import chain, system as casadi_system
+from . import chain, registry, system as casadi_system
 from .errors import ConvergenceError
 from .result import ContinuationPath
 
-_KEYS = {"t_hot": "load.t_hot", "strain": "load.strain", "t_cold": "load.t_cold", "t_ref": "load.t_ref"}
+_KEYS = registry.followable()
 
 
 def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: np.ndarray,
@@ -24,9 +24,11 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
     iterations). Raises ConvergenceError when the step falls below
     ``min_step`` (a fraction of the whole path).
     """
+    if name not in _KEYS:
+        raise ValueError(f"continuation cannot follow {name!r}; the registry allows {', '.join(_KEYS)}")
     target = float(P_target[name])
     idx = chain.SCALARS.index(name)
-    path = ContinuationPath(key=_KEYS.get(name, name))
+    path = ContinuationPath(key=_KEYS[name])
 
     def at(lam):
         P = dict(P_target)

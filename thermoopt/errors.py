@@ -25,6 +25,10 @@ class InvalidScene(ThermooptError, ValueError):
         super().__init__(prefix + message)
 
 
+class UsageError(ThermooptError):
+    """A bad command-line argument that is not a scene key (e.g. an unwritable output path): exit 2."""
+
+
 class InvalidData(ThermooptError, ValueError):
     """Measured data given to a fit are malformed or insufficient."""
 

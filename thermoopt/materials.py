@@ -9,6 +9,7 @@ import numbers
 from dataclasses import dataclass
 
 from .errors import InvalidScene
+from .hints import nearest
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ LIBRARY: dict[str, Material] = {
     "PTFE": Material(E=0.5e9, nu=0.46, k=0.25, alpha=250e-6, name="PTFE"),
 }
 
-_ALIASES = {
+ALIASES = {
     "ss304": "SS304",
     "al": "Al",
     "aluminium": "Al",
@@ -68,10 +69,8 @@ _ALIASES = {
 
 def lookup(name: str, where: str = "chain.material") -> Material:
     """The library material called ``name`` (case-insensitive, aliases allowed)."""
-    key = _ALIASES.get(name.strip().lower()) if isinstance(name, str) else None
+    key = ALIASES.get(name.strip().lower()) if isinstance(name, str) else None
     if key is None:
-        from .scene import nearest
-
         hint = nearest(str(name), list(LIBRARY) + ["aluminium", "aluminum", "teflon"])
         extra = f"; did you mean '{hint}'?" if hint else ""
         raise InvalidScene(

@@ -7,7 +7,6 @@ result cannot be changed afterwards (``replace`` makes a new, re-validated one).
 from __future__ import annotations
 
 import copy
-import difflib
 import math
 import numbers
 import os
@@ -18,8 +17,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import contacts as contact_laws
+from . import contacts as contact_laws, registry
 from .errors import InvalidScene
+from .hints import nearest
 from .materials import LIBRARY, Material, RANGES, lookup
 
 METHODS = ("auto", "newton", "kinsol", "ipopt", "staggered", "reduced", "scipy")
@@ -29,25 +29,15 @@ CMA_CONDUCTIVITY = ("batchelor", "chan-tien", "siu-lee")
 
 #: Every key a scene file may hold, per table; None marks a free-form table.
 SCHEMA: dict[str, dict[str, str] | None] = {
+    # the model's numbers (radius, E, nu, k, alpha; strain, temperatures, h) come from the parameter registry
     "chain": {
         "n": "number of spheres, an integer, 1 <= n <= 10,000,000",
-        "radius": "reference radius at t_ref (m): a number > 0 or a list of n of them",
+        "radius": registry.BY_KEY["chain.radius"].allowed,
         "material": "a library name (SS304, Al, PTFE) or an inline table {E, nu, k, alpha}",
         "materials": "per-particle names or inline tables, repeated to length n",
-        "E": "override Young's modulus of every particle (Pa), > 0",
-        "nu": "override Poisson's ratio of every particle, -1 < nu < 0.5",
-        "k": "override conductivity of every particle (W/(m K)), > 0",
-        "alpha": "override expansion coefficient of every particle (1/K), finite",
+        **{k: v for k, v in registry.schema("chain").items() if k != "radius"},
     },
-    "load": {
-        "strain": "compaction strain eps, 0 < eps < 1",
-        "t_cold": "fixed (cold) wall temperature (K), > 0",
-        "t_hot": "moving (hot) wall temperature (K), > 0",
-        "t_ref": "reference temperature (K), > 0; default t_cold",
-        "h_wall": "wall heat-transfer coefficient at both walls (W/(m^2 K)), >= 0 or 'inf'",
-        "h_cold": "heat-transfer coefficient at the cold wall, >= 0 or 'inf'",
-        "h_hot": "heat-transfer coefficient at the hot wall, >= 0 or 'inf'",
-    },
+    "load": registry.schema("load"),
     "solve": {
         "method": "one of " + ", ".join(METHODS),
         "tol": "tolerance on the scaled per-particle residual, 1e-15 <= tol <= 1e-3",
@@ -84,12 +74,6 @@ MAX_N = 10_000_000
 MAX_THERMAL_CHANGE = 0.5
 
 _LIBRARY_HINT = "a library name (" + ", ".join(LIBRARY) + ") or an inline table {E, nu, k, alpha}"
-
-
-def nearest(word: str, choices) -> str | None:
-    """The closest of ``choices`` to ``word``, for 'did you mean' hints."""
-    hits = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.6)
-    return hits[0] if hits else None
 
 
 def _show(value: Any) -> str:

@@ -8,17 +8,15 @@ derivatives, so a parameter costs one sparse solve and O(N) work.
 """
 from __future__ import annotations
 
-import math
 import re
 
 import casadi as ca
 import numpy as np
 
-from . import chain, system as casadi_system
+from . import chain, registry, system as casadi_system
 from .errors import InvalidScene
 
-PARAMETERS = ("load.strain", "load.t_cold", "load.t_hot", "load.t_ref", "load.h_cold", "load.h_hot",
-              "load.h_wall", "chain.radius", "chain.E", "chain.nu", "chain.k", "chain.alpha")
+PARAMETERS = registry.sensitivity_keys()
 QUANTITIES = casadi_system.SCALAR_QUANTITIES + casadi_system.VECTOR_QUANTITIES
 VECTOR_LAST = casadi_system.VECTOR_QUANTITIES[-1]
 
@@ -29,26 +27,19 @@ def parameter_columns(name: str, n: int, perfect: tuple[bool, bool]) -> list[int
     ``chain.X`` moves every particle's X; ``chain.X[m]`` only particle m (1-based).
     A perfect wall's h has no column (its derivative is zero).
     """
-    m = re.fullmatch(r"chain\.(radius|E|nu|k|alpha)\[(\d+)\]", name)
-    if m:
-        i = int(m.group(2))
-        if not 1 <= i <= n:
-            raise InvalidScene(f"particle index {i} in {name!r} out of range 1..{n}", key=name)
-        off = len(chain.SCALARS) + chain.ARRAYS.index(m.group(1)) * n
-        return [off + i - 1]
-    if name.startswith("chain."):
-        field = name.split(".", 1)[1]
-        if field in chain.ARRAYS:
-            off = len(chain.SCALARS) + chain.ARRAYS.index(field) * n
-            return list(range(off, off + n))
-    if name == "load.h_wall":
-        return parameter_columns("load.h_cold", n, perfect) + parameter_columns("load.h_hot", n, perfect)
-    if name.startswith("load."):
-        field = name.split(".", 1)[1]
-        if field in ("h_cold", "h_hot"):
-            return [] if perfect[0 if field == "h_cold" else 1] else [chain.SCALARS.index(field)]
-        if field in chain.SCALARS[:4]:
-            return [chain.SCALARS.index(field)]
+    m = re.fullmatch(r"(\w+\.\w+)\[(\d+)\]", name)
+    entry = registry.get(m.group(1) if m else name)
+    if entry is not None and entry.sensitivity and (entry.per_particle or not m):
+        if entry.per_particle:
+            off = len(chain.SCALARS) + chain.ARRAYS.index(entry.slots[0]) * n
+            if not m:
+                return list(range(off, off + n))
+            i = int(m.group(2))
+            if not 1 <= i <= n:
+                raise InvalidScene(f"particle index {i} in {name!r} out of range 1..{n}", key=name)
+            return [off + i - 1]
+        walls = {"h_cold": perfect[0], "h_hot": perfect[1]}
+        return [chain.SCALARS.index(s) for s in entry.slots if not walls.get(s, False)]
     raise InvalidScene(f"unknown sensitivity parameter {name!r}; allowed: {', '.join(PARAMETERS)} "
                        "(or chain.X[m] for particle m)", key=name)
 

@@ -42,7 +42,7 @@ from .fitting import fit
 from .minimise import MAX_STEP
 from .noise import SIGMA_FLOOR
 from .parameters import FREE_NAMES, FreeParameter, crossover_h, fitted_scene_for, parse_free
-from .problem import MARCH_FIRST, _Problem
+from .problem import MARCH_FIRST, Problem
 from .result import FitResult
 from .uncertainty import BOUND_DCOST
 

@@ -5,7 +5,8 @@ import os
 
 import numpy as np
 
-from ..errors import InvalidScene
+from ..errors import InvalidScene, UsageError
+from ..overrides import load_scene
 from .fitting import fit
 from .parameters import FREE_NAMES
 
@@ -55,7 +56,6 @@ def add_cli(subparsers) -> None:
 
 def run_fit(args) -> int:
     """Handler of ``thermoopt fit``: 0 converged, 3 not converged; raises InvalidScene/InvalidData/NoEquilibrium."""
-    from ..cli import UsageError, load_scene
 
     if args.out:  # fail before fitting, not after, when the output cannot be written
         folder = os.path.dirname(os.path.abspath(args.out))

@@ -16,13 +16,13 @@ from .. import methods
 from ..errors import ConvergenceError, InvalidData, InvalidScene, NoEquilibrium
 from ..scene import Scene
 from .data import as_measurements
-from .minimise import _minimiser
-from .noise import _nominal_sigmas, _refit_with_estimated_sigmas, _rms, _sigma_report
+from .minimise import minimiser
+from .noise import nominal_sigmas, refit_with_estimated_sigmas, rms_by_kind, sigma_report
 from .parameters import fitted_scene_for, parse_free
-from .problem import _Point, _Problem, _weigh
+from .problem import Point, Problem, weigh
 from .result import FitResult
-from .starts import _agreement, _run_starts, _starts
-from .uncertainty import _physics_warnings, _profiles, _uncertainty
+from .starts import agreement, run_starts, start_points
+from .uncertainty import physics_warnings, profile_likelihoods, estimate_uncertainty
 
 
 def fit(scene: Scene | str | os.PathLike, data, free: Sequence[str], *,
@@ -67,37 +67,37 @@ def fit(scene: Scene | str | os.PathLike, data, free: Sequence[str], *,
     if m < k:
         raise InvalidData(f"{m} measured value{'s' if m != 1 else ''} for {k} free parameters "
                           f"({', '.join(p.name for p in params)}): need at least {k}")
-    prob = _Problem(scene, params, meas, tol or scene.solve_options["tol"])
+    prob = Problem(scene, params, meas, tol or scene.solve_options["tol"])
     warns = [f"{p.name}: one value is fitted for every particle of a mixed chain (use '{p.field}:NAME' per "
              "material)" for p in params if p.field and p.name == p.field and len(set(scene.material_names)) > 1
              and len(set(np.asarray(getattr(scene, p.field))[list(p.targets)])) > 1]
-    start_list, start_notes = _starts(scene, params, prob, starts)
+    start_list, start_notes = start_points(scene, params, prob, starts)
     warns += start_notes
 
-    sigma, estimated = _nominal_sigmas(meas)
+    sigma, estimated = nominal_sigmas(meas)
     wt = wt0 = 1 / sigma
-    minimise = _minimiser(prob, formulation, max_iter)
+    minimise = minimiser(prob, formulation, max_iter)
 
-    runs, notes = _run_starts(prob, start_list, minimise, wt)
+    runs, notes = run_starts(prob, start_list, minimise, wt)
     warns += notes
     best = min(runs, key=lambda r: (not r.converged, r.point.cost))
 
     # kinds without given sigmas: their noise is estimated from the residuals, then the best start refitted
     dof = m - k
-    final, sigma, wt, sigma_known, notes = _refit_with_estimated_sigmas(prob, best, sigma, wt, estimated, dof,
+    final, sigma, wt, sigma_known, notes = refit_with_estimated_sigmas(prob, best, sigma, wt, estimated, dof,
                                                                         minimise)
     warns += notes
     pt = final.point
-    _weigh(pt, prob.d, wt)
+    weigh(pt, prob.d, wt)
 
-    unc = _uncertainty(prob, pt, wt, max_rel_stderr, sigma_known)
+    unc = estimate_uncertainty(prob, pt, wt, max_rel_stderr, sigma_known)
     warns += unc["warnings"]
-    warns += _physics_warnings(prob, pt, unc["identifiable"])
+    warns += physics_warnings(prob, pt, unc["identifiable"])
     for run in runs:  # judged with the weights the starts ran with
-        _weigh(run.point, prob.d, wt0)
-    agreed, start_rows = _agreement(prob, runs, best, unc)
+        weigh(run.point, prob.d, wt0)
+    agreed, start_rows = agreement(prob, runs, best, unc)
     for run, row in zip(runs, start_rows):
-        _weigh(run.point, prob.d, wt)
+        weigh(run.point, prob.d, wt)
         row["cost"] = float(run.point.cost)  # reported with the final weights, comparable with 'cost'
     if not agreed:
         warns.append("the starts did not all reach the same minimum (see 'starts'): the cost has several minima "
@@ -109,19 +109,19 @@ def fit(scene: Scene | str | os.PathLike, data, free: Sequence[str], *,
     result, note = _engine_result(fitted_scene, pt)
     if note:
         warns.append(note)
-    fitted = _profiles(prob, pt, result, unc)
+    fitted = profile_likelihoods(prob, pt, result, unc)
     warns += [w for w in result.warnings if w not in warns]
     names = [p.name for p in params]
     return FitResult(
         params=dict(zip(names, map(float, prob.natural(pt.s)))), stderr=unc["stderr"],
         correlation=unc["correlation"], converged=bool(final.converged), cost=float(pt.cost),
         starts_agreed=agreed, warnings=warns, iterations=int(final.iterations), identifiable=unc["identifiable"],
-        formulation=formulation, n_data=m, dof=dof, sigma=_sigma_report(meas, sigma, estimated, sigma_known),
-        rms=_rms(prob, pt), starts=start_rows, fitted=fitted, wall_time=time.perf_counter() - t0,
+        formulation=formulation, n_data=m, dof=dof, sigma=sigma_report(meas, sigma, estimated, sigma_known),
+        rms=rms_by_kind(prob, pt), starts=start_rows, fitted=fitted, wall_time=time.perf_counter() - t0,
         scene=fitted_scene, result=result, covariance=unc["covariance"])
 
 
-def _engine_result(scene: Scene, pt: _Point):
+def _engine_result(scene: Scene, pt: Point):
     """(Result, note): the engine's own solve of the fitted scene; where it finds no equilibrium (near
     contact loss its starts can miss one), the fit's state, after the engine's check, with a note."""
     from ..result import Result

@@ -2,7 +2,7 @@
 
 - ``_levenberg_marquardt`` (formulation "reduced"): bounded
   Levenberg-Marquardt over the free parameters only; every trial point is a
-  verified equilibrium (``_Problem.point``) with exact derivatives.
+  verified equilibrium (``Problem.point``) with exact derivatives.
 - ``_FullSpace`` (formulation "full"): one CasADi NLP for Ipopt over (state,
   parameters) with the per-particle equilibrium equations as equality
   constraints; its answer is re-verified by the engine's check.
@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import chain, system as casadi_system
 from ..errors import InvalidScene, NoEquilibrium
-from .problem import _Point, _Problem, _weigh
+from .problem import Point, Problem, weigh
 
 #: Largest change of the internal parameters in one Levenberg-Marquardt step.
 MAX_STEP = 3.0
@@ -30,13 +30,13 @@ class _Run:
     """One start's outcome."""
 
     start: np.ndarray
-    point: _Point | None
+    point: Point | None
     converged: bool
     iterations: int
     message: str = ""
 
 
-def _minimiser(prob: _Problem, formulation: str, max_iter: int):
+def minimiser(prob: Problem, formulation: str, max_iter: int):
     """The minimisation of ``formulation`` ("reduced" or "full") from one start: (s0, wt, guess=None) -> _Run."""
     solver = _FullSpace(prob) if formulation == "full" else None
 
@@ -48,11 +48,11 @@ def _minimiser(prob: _Problem, formulation: str, max_iter: int):
     return minimise
 
 
-def _levenberg_marquardt(prob: _Problem, s0, wt, max_iter: int, guess: _Point | None = None) -> _Run:
+def _levenberg_marquardt(prob: Problem, s0, wt, max_iter: int, guess: Point | None = None) -> _Run:
     """Bounded Levenberg-Marquardt in internal units; every trial point is a verified equilibrium."""
     s0 = np.clip(np.asarray(s0, float), prob.lo, prob.hi)
     pt = prob.point(s0, guess)
-    _weigh(pt, prob.d, wt)
+    weigh(pt, prob.d, wt)
     prob.differentiate(pt)
     # damping in Marquardt's scaling, updated from the gain ratio (Nielsen 1999): it relaxes fast
     # after good steps, which matters in the narrow curved valleys that correlated parameters make
@@ -71,7 +71,7 @@ def _levenberg_marquardt(prob: _Problem, s0, wt, max_iter: int, guess: _Point | 
             step = np.zeros_like(pt.s)
             Af = A[np.ix_(act, act)] + lam * np.diag(diag[act])
             step[act] = np.linalg.solve(Af, -g[act])
-            _limit_step(step)
+            limit_step(step)
             s_try = np.clip(pt.s + step, prob.lo, prob.hi)
             d = s_try - pt.s
             if np.max(np.abs(d)) <= 1e-13 * (1 + np.max(np.abs(pt.s))):
@@ -83,7 +83,7 @@ def _levenberg_marquardt(prob: _Problem, s0, wt, max_iter: int, guess: _Point | 
                 lam, nu = lam * nu, nu * 2  # no equilibrium there: a shorter step
                 msg = str(exc)
                 continue
-            _weigh(new, prob.d, wt)
+            weigh(new, prob.d, wt)
             if new.cost < pt.cost:
                 rho = (pt.cost - new.cost) / predicted if predicted > 0 else 1.0
                 prob.differentiate(new)
@@ -98,7 +98,7 @@ def _levenberg_marquardt(prob: _Problem, s0, wt, max_iter: int, guess: _Point | 
             break
         if not accepted:
             # no step lowers the cost: at a (bounded) minimum up to round-off, or stuck
-            converged = _gauss_newton_step_small(J[:, act], pt.r, pt.s[act])
+            converged = gauss_newton_step_small(J[:, act], pt.r, pt.s[act])
             msg = "at the minimum to round-off" if converged else f"no step lowers the cost ({msg or 'stalled'})"
             break
     else:
@@ -106,7 +106,7 @@ def _levenberg_marquardt(prob: _Problem, s0, wt, max_iter: int, guess: _Point | 
     return _Run(start=s0, point=pt, converged=converged, iterations=it, message=msg)
 
 
-def _limit_step(step: np.ndarray) -> np.ndarray:
+def limit_step(step: np.ndarray) -> np.ndarray:
     """``step`` scaled down in place to at most MAX_STEP internal units in every component.
 
     A trust region of MAX_STEP (a factor e^3 for log parameters) keeps every
@@ -118,17 +118,17 @@ def _limit_step(step: np.ndarray) -> np.ndarray:
     return step
 
 
-def _free_set(prob: _Problem, s: np.ndarray, g: np.ndarray) -> np.ndarray:
+def _free_set(prob: Problem, s: np.ndarray, g: np.ndarray) -> np.ndarray:
     """Mask of the parameters free to move: all but those at a bound that the gradient g pushes them against."""
     return ~(((s <= prob.lo) & (g > 0)) | ((s >= prob.hi) & (g < 0)))
 
 
 def _stationary(J: np.ndarray, r: np.ndarray, s: np.ndarray) -> bool:
     """At a minimum on the free set (J's columns, s): the gradient vanishes, or the Gauss-Newton step is below 1e-8."""
-    return _first_order_ok(J, r) or _gauss_newton_step_small(J, r, s)
+    return _first_order_ok(J, r) or gauss_newton_step_small(J, r, s)
 
 
-def _optimal(prob: _Problem, pt: _Point, wt) -> bool:
+def _optimal(prob: Problem, pt: Point, wt) -> bool:
     """A (bounded) minimum: the Gauss-Newton step on the free set is below 1e-8, or the gradient vanishes."""
     J = pt.dpred * wt[:, None]
     g = J.T @ pt.r
@@ -136,7 +136,7 @@ def _optimal(prob: _Problem, pt: _Point, wt) -> bool:
     return _stationary(J[:, act], pt.r, pt.s[act])
 
 
-def _gauss_newton_step_small(J: np.ndarray, r: np.ndarray, s: np.ndarray) -> bool:
+def gauss_newton_step_small(J: np.ndarray, r: np.ndarray, s: np.ndarray) -> bool:
     """The undamped Gauss-Newton step is below 1e-8 (internal units): nothing left to gain but round-off."""
     if J.shape[1] == 0:
         return True
@@ -157,14 +157,14 @@ def _first_order_ok(J: np.ndarray, r: np.ndarray) -> bool:
 class _FullSpace:
     """The fit as one NLP over (scaled state z, internal parameters s) for Ipopt: equilibrium as constraints."""
 
-    def __init__(self, prob: _Problem):
+    def __init__(self, prob: Problem):
         self.prob = prob
         key = (prob.n, prob.perfect, prob.law, tuple((p.field, p.targets, p.log) for p in prob.free),
                tuple(prob.iu.tolist()), tuple(prob.iT.tolist()), prob.S.tobytes())
         self.solvers = [_full_space_solver(key, prob.S.shape, "exact"),
                         _full_space_solver(key, prob.S.shape, "limited-memory")]
 
-    def run(self, s0, wt, max_iter: int, guess: _Point | None = None) -> _Run:
+    def run(self, s0, wt, max_iter: int, guess: Point | None = None) -> _Run:
         prob = self.prob
         s0 = np.clip(np.asarray(s0, float), prob.lo, prob.hi)
         pt0 = prob.point(s0, guess)
@@ -195,14 +195,14 @@ class _FullSpace:
             except NoEquilibrium:
                 continue
             pt = prob.at_state(s, P, state)
-            _weigh(pt, prob.d, wt)
+            weigh(pt, prob.d, wt)
             prob.differentiate(pt)
             if best is None or pt.cost < best.cost:
                 best = pt
             if _optimal(prob, pt, wt):
                 return _Run(start=s0, point=pt, converged=True, iterations=iters, message=f"Ipopt: {status}")
         if best is None or best.cost > pt0.cost:
-            _weigh(pt0, prob.d, wt)
+            weigh(pt0, prob.d, wt)
             prob.differentiate(pt0)
             best = pt0
         return _Run(start=s0, point=best, converged=False, iterations=iters, message=f"Ipopt: {status}")

@@ -12,11 +12,11 @@ import math
 import numpy as np
 
 from .data import Measurements
-from .minimise import _gauss_newton_step_small
-from .problem import _weigh
+from .minimise import gauss_newton_step_small
+from .problem import weigh
 
 
-def _nominal_sigmas(meas: Measurements):
+def nominal_sigmas(meas: Measurements):
     """Per-value sigmas: given ones, else a nominal level per kind (re-estimated after the first fit)."""
     parts, est = [], []
     for vals, sig in ((meas.u, meas.sigma_u), (meas.T, meas.sigma_T)):
@@ -57,7 +57,7 @@ def _estimate_sigmas(prob, pt, sigma, estimated, dof):
     return out
 
 
-def _refit_with_estimated_sigmas(prob, best, sigma, wt, estimated, dof, minimise):
+def refit_with_estimated_sigmas(prob, best, sigma, wt, estimated, dof, minimise):
     """(final run, sigma, wt, sigma known, notes) once the estimated sigmas have settled.
 
     Noise level of kinds without given sigmas: estimated from the residuals; where u and T are
@@ -75,9 +75,9 @@ def _refit_with_estimated_sigmas(prob, best, sigma, wt, estimated, dof, minimise
                 break
             change = float(np.max(np.abs(new_sigma / sigma - 1)))
             sigma, wt = new_sigma, 1 / new_sigma
-            _weigh(final.point, prob.d, wt)
+            weigh(final.point, prob.d, wt)
             J = final.point.dpred * wt[:, None]
-            if change < 1e-6 or not two_kinds or _gauss_newton_step_small(J, final.point.r, final.point.s):
+            if change < 1e-6 or not two_kinds or gauss_newton_step_small(J, final.point.r, final.point.s):
                 break
             rerun = minimise(final.point.s, wt, final.point)
             rerun.iterations += final.iterations
@@ -86,7 +86,7 @@ def _refit_with_estimated_sigmas(prob, best, sigma, wt, estimated, dof, minimise
     return final, sigma, wt, sigma_known, notes
 
 
-def _rms(prob, pt) -> dict:
+def rms_by_kind(prob, pt) -> dict:
     """Root-mean-square residual (pred - data) of each measured kind: u in m, T in K."""
     res = pt.pred - prob.d
     out = {}
@@ -97,7 +97,7 @@ def _rms(prob, pt) -> dict:
     return out
 
 
-def _sigma_report(meas, sigma, estimated, known) -> dict:
+def sigma_report(meas, sigma, estimated, known) -> dict:
     """Per kind, where its sigma came from ("given", "estimated", "unknown") and its value (m or K)."""
     out, off = {}, 0
     for kind, vals, given in (("u", meas.u, meas.sigma_u), ("T", meas.T, meas.sigma_T)):

@@ -18,27 +18,15 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .. import chain
+from .. import chain, registry
 from ..errors import InvalidScene
 from ..scene import Scene, nearest
 
 
-#: Per kind of parameter: scene field(s), log parametrisation, default bounds,
-#: internal unit of a linear parameter (None: relative to its start), spread of
-#: the extra starts in internal units, and the unit shown to users.
-_KINDS = {
-    "h": dict(log=True, bounds=(1e-2, 1e12), spread=math.log(30.0), unit="W/(m^2 K)"),
-    "E": dict(log=True, bounds=(1e5, 1e13), spread=math.log(10.0), unit="Pa"),
-    "k": dict(log=True, bounds=(1e-4, 1e4), spread=math.log(10.0), unit="W/(m K)"),
-    "strain": dict(log=True, bounds=(1e-8, 0.99), spread=math.log(3.0), unit=""),
-    "alpha": dict(log=False, bounds=(-1e-3, 1e-3), unit_scale=None, floor=1e-6, spread=0.5, unit="1/K"),
-    "nu": dict(log=False, bounds=(-0.99, 0.499), unit_scale=0.1, floor=0.01, spread=1.0, unit=""),
-    "t_ref": dict(log=False, bounds=(1.0, 1e4), unit_scale=10.0, floor=1.0, spread=2.0, unit="K"),
-}
-_SCALAR_FIELDS = {"h_wall": ("h_cold", "h_hot"), "h_cold": ("h_cold",), "h_hot": ("h_hot",),
-                  "t_ref": ("t_ref",), "strain": ("strain",)}
-_ARRAY_FIELDS = ("alpha", "E", "k", "nu")
+#: The fit's names of the registry's parameters, in the order messages list them.
 FREE_NAMES = ("h_wall", "h_cold", "h_hot", "alpha", "E", "k", "nu", "t_ref", "strain")
+assert set(FREE_NAMES) == set(registry.fit_names()), "every fit name of the registry is listed once"
+_ARRAY_FIELDS = tuple(n for n in FREE_NAMES if registry.BY_FIT_NAME[n].per_particle)
 _NAME_RE = re.compile(r"^(?:load\.|chain\.)?(\w+)(?::(.+)|\[(\d+)\])?$")
 
 
@@ -75,13 +63,12 @@ class FreeParameter:
 
     @property
     def unit(self) -> str:
-        return _KINDS[self.kind]["unit"]
+        return entry_of(self.name).unit
 
 
-def _kind_of(name: str) -> str:
-    """The kind (key of ``_KINDS``) of a free parameter's name: ``alpha:SS304`` -> ``alpha``, ``h_cold`` -> ``h``."""
-    base = re.split(r"[:\[]", name)[0]
-    return "h" if base.startswith("h_") else base
+def entry_of(name: str) -> registry.Parameter:
+    """The registry entry of a free parameter's name: ``alpha:SS304`` and ``alpha[3]`` -> chain.alpha."""
+    return registry.BY_FIT_NAME[re.split(r"[:\[]", name)[0]]
 
 
 def parse_free(scene: Scene, names: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = None
@@ -102,14 +89,15 @@ def parse_free(scene: Scene, names: Sequence[str], bounds: Mapping[str, Sequence
                                + f" (allowed: {', '.join(FREE_NAMES)}; per material 'alpha:NAME', per particle "
                                  "'alpha[m]', for alpha, E, k, nu)", key="free")
         material, particle = m.group(2), m.group(3)
-        if base in _SCALAR_FIELDS:
+        entry = registry.BY_FIT_NAME[base]
+        kind = entry.kind
+        if not entry.per_particle:
             if material or particle:
-                raise InvalidScene(f"free parameter {raw!r}: only alpha, E, k and nu take a material or particle "
-                                   "selector", key="free")
-            kind = _kind_of(base)
-            targets, fld, name = _SCALAR_FIELDS[base], None, base
+                raise InvalidScene(f"free parameter {raw!r}: only {', '.join(_ARRAY_FIELDS[:-1])} and "
+                                   f"{_ARRAY_FIELDS[-1]} take a material or particle selector", key="free")
+            targets, fld, name = entry.slots, None, base
         else:
-            kind, fld = base, base
+            fld = entry.slots[0]
             if particle:
                 i = int(particle)
                 if not 1 <= i <= scene.n:
@@ -127,17 +115,16 @@ def parse_free(scene: Scene, names: Sequence[str], bounds: Mapping[str, Sequence
                                    f"{e[0] if e[1] is None else f'{e[0]} of particle {e[1] + 1}'}; "
                                    "give each quantity once", key="free")
             used[e] = name
-        spec = _KINDS[kind]
-        lo, hi = spec["bounds"]
+        lo, hi = entry.bounds
         if name in bounds or str(raw) in bounds:
-            lo, hi = _check_bounds(name, bounds.pop(name, None) or bounds.pop(str(raw)), spec["log"])
-        start = _start_value(scene, kind, fld, targets)
+            lo, hi = _check_bounds(name, bounds.pop(name, None) or bounds.pop(str(raw)), entry.log)
+        start = start_value(scene, entry, fld, targets)
         unit_scale = 1.0
-        if not spec["log"]:
-            unit_scale = spec["unit_scale"] or max(abs(start), spec["floor"])
-        out.append(FreeParameter(name=name, kind=kind, field=fld, targets=tuple(targets), log=spec["log"],
-                                 lo=lo, hi=hi, unit_scale=unit_scale, spread=spec["spread"], floor=spec["floor"]
-                                 if not spec["log"] else 0.0))
+        if not entry.log:
+            unit_scale = entry.unit_scale or max(abs(start), entry.floor)
+        out.append(FreeParameter(name=name, kind=kind, field=fld, targets=tuple(targets), log=entry.log,
+                                 lo=lo, hi=hi, unit_scale=unit_scale, spread=entry.spread,
+                                 floor=entry.floor if not entry.log else 0.0))
     if bounds:
         raise InvalidScene(f"bounds given for {', '.join(map(repr, bounds))}, which is not a free parameter "
                            f"(free: {', '.join(p.name for p in out)})", key="bounds")
@@ -148,9 +135,9 @@ def _material_particles(scene: Scene, material: str, raw) -> tuple[tuple, str]:
     names = scene.material_names
     hits = tuple(i for i, n in enumerate(names) if n.lower() == material.lower())
     if not hits:
-        from ..materials import _ALIASES
+        from ..materials import ALIASES
 
-        canon = _ALIASES.get(material.lower())
+        canon = ALIASES.get(material.lower())
         hits = tuple(i for i, n in enumerate(names) if canon and n == canon)
         material = canon or material
     if not hits:
@@ -173,18 +160,18 @@ def _check_bounds(name: str, pair, log: bool) -> tuple[float, float]:
     return lo, hi
 
 
-def _start_value(scene: Scene, kind: str, fld: str | None, targets) -> float:
+def start_value(scene: Scene, entry: registry.Parameter, fld: str | None, targets) -> float:
     """The scene's own value of a parameter (geometric mean where several entries differ)."""
     if fld is None:
         vals = np.array([getattr(scene, t) for t in targets], dtype=float)
     else:
         vals = np.asarray(getattr(scene, fld), dtype=float)[list(targets)]
-    if kind == "h":
+    if entry.kind == "h":
         finite = vals[np.isfinite(vals) & (vals > 0)]
         if len(finite) < len(vals):
             return crossover_h(scene, targets)  # a perfect or insulating wall has no usable h start
         return float(np.exp(np.mean(np.log(finite))))
-    if _KINDS[kind]["log"]:
+    if entry.log:
         return float(np.exp(np.mean(np.log(vals))))
     return float(np.mean(vals))
 

@@ -28,7 +28,7 @@ MARCH_FIRST = 50
 
 
 @dataclass
-class _Point:
+class Point:
     """An equilibrium at internal parameters ``s``, with its data residual (and derivatives, once computed)."""
 
     s: np.ndarray
@@ -45,7 +45,7 @@ class _Point:
     jac: Any = None               # the scaled residual's Jacobian at this state, when already computed
 
 
-class _Problem:
+class Problem:
     """The forward model of a fit: internal parameters -> verified equilibrium -> predicted data."""
 
     def __init__(self, scene: Scene, free: list[FreeParameter], meas: Measurements, tol: float):
@@ -78,7 +78,7 @@ class _Problem:
         return np.concatenate([u[self.iu], T[self.iT]])
 
     # -------------------------------------------------------------- forward
-    def point(self, s, guess: _Point | None = None) -> _Point:
+    def point(self, s, guess: Point | None = None) -> Point:
         """The verified equilibrium at ``s``; raises NoEquilibrium where none is found.
 
         From a ``guess`` with derivatives: Newton from the first-order
@@ -98,12 +98,12 @@ class _Problem:
             state = self._reduced(P, None if guess is None else guess.T)
         return self.at_state(s, P, state)
 
-    def at_state(self, s, P, state) -> _Point:
+    def at_state(self, s, P, state) -> Point:
         """The point at ``s`` (parameters ``P``) of a verified state (w, T) or (w, T, J)."""
         w, T = state[0], state[1]
-        return _Point(s=s, P=P, w=w, T=T, pred=self.predict(P, w, T), jac=state[2] if len(state) > 2 else None)
+        return Point(s=s, P=P, w=w, T=T, pred=self.predict(P, w, T), jac=state[2] if len(state) > 2 else None)
 
-    def _track(self, base: _Point, s, P, depth: int):
+    def _track(self, base: Point, s, P, depth: int):
         ds = s - base.s
         state = self._newton(P, base.w + base.dw @ ds, base.T + base.dT @ ds)
         if state is not None or depth >= 3:
@@ -113,7 +113,7 @@ class _Problem:
         st_mid = self._track(base, mid, P_mid, depth + 1)
         if st_mid is None:
             return None
-        pm = _Point(s=mid, P=P_mid, w=st_mid[0], T=st_mid[1], pred=None, jac=st_mid[2])
+        pm = Point(s=mid, P=P_mid, w=st_mid[0], T=st_mid[1], pred=None, jac=st_mid[2])
         try:
             self.differentiate(pm)
         except ConvergenceError:
@@ -189,7 +189,7 @@ class _Problem:
         raise last
 
     # -------------------------------------------------------------- derivatives
-    def differentiate(self, pt: _Point) -> None:
+    def differentiate(self, pt: Point) -> None:
         """Exact d(state)/ds and d(pred)/ds at an equilibrium (implicit function theorem)."""
         P = pt.P
         z = chain.join(pt.w, pt.T, P)
@@ -236,7 +236,7 @@ def _kernels(n: int, perfect: tuple, law: str, S_bytes: bytes, shape: tuple):
     return kernel, dr
 
 
-def _weigh(pt: _Point, d: np.ndarray, wt: np.ndarray) -> None:
+def weigh(pt: Point, d: np.ndarray, wt: np.ndarray) -> None:
     """Set the point's weighted residual r = (pred - d) wt (wt = 1/sigma) and its cost 0.5 |r|^2."""
     pt.r = (pt.pred - d) * wt
     pt.cost = 0.5 * float(pt.r @ pt.r)

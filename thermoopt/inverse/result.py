@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .parameters import _KINDS, _kind_of
+from .parameters import entry_of
 
 
 @dataclass
@@ -81,7 +81,7 @@ class FitResult:
         width = max(len(k) for k in self.params)
         for k, v in self.params.items():
             se = self.stderr[k]
-            unit = _KINDS[_kind_of(k)]["unit"]
+            unit = entry_of(k).unit
             unc = f"+- {se:.3g}" if se is not None else "(not identified by the data)"
             lines.append(f"  {k:<{width}} = {v:.8g} {unc} {unit}".rstrip())
         names = [k for k in self.params if self.correlation.get(k)]

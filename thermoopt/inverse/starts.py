@@ -13,13 +13,13 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import ConvergenceError, InvalidScene, NoEquilibrium
-from .parameters import _start_value
+from .parameters import entry_of, start_value
 
 
-def _starts(scene, params, prob, starts):
+def start_points(scene, params, prob, starts):
     """Internal start vectors: the scene's values, then alternating offsets of growing size."""
     notes = []
-    s0 = np.array([p.to_internal(_start_value(scene, p.kind, p.field, p.targets)) for p in params])
+    s0 = np.array([p.to_internal(start_value(scene, entry_of(p.name), p.field, p.targets)) for p in params])
     clipped = np.clip(s0, prob.lo, prob.hi)
     for p, a, b in zip(params, s0, clipped):
         if a != b:
@@ -53,7 +53,7 @@ def _starts(scene, params, prob, starts):
     return out, notes
 
 
-def _run_starts(prob, start_list, minimise, wt) -> tuple[list, list[str]]:
+def run_starts(prob, start_list, minimise, wt) -> tuple[list, list[str]]:
     """(runs, notes): ``minimise(s0, wt, anchor)`` from every start; a start without an equilibrium is
     skipped with a note, and ConvergenceError is raised when no start has one."""
     runs, failures, anchor = [], [], None
@@ -77,7 +77,7 @@ def _describe(params, s) -> str:
     return "(" + ", ".join(f"{p.name}={p.to_natural(v):.4g}" for p, v in zip(params, s)) + ")"
 
 
-def _agreement(prob, runs, best, unc):
+def agreement(prob, runs, best, unc):
     """(all starts agree, per-start rows): same cost, and the same identified parameter values."""
     rows, agreed = [], True
     cov = unc["cov_s"]

@@ -15,15 +15,15 @@ import numpy as np
 
 from .. import chain
 from ..errors import InvalidScene, NoEquilibrium
-from .minimise import _limit_step
-from .problem import _weigh
+from .minimise import limit_step
+from .problem import weigh
 
 #: A parameter is identified only if the profile cost at each of its (log) search bounds exceeds the
 #: minimum by this much (2 = two sigma).
 BOUND_DCOST = 2.0
 
 
-def _uncertainty(prob, pt, wt, max_rel, sigma_known) -> dict:
+def estimate_uncertainty(prob, pt, wt, max_rel, sigma_known) -> dict:
     """Gauss-Newton covariance, with parameters the data cannot identify taken out and flagged."""
     free = prob.free
     k = len(free)
@@ -120,7 +120,7 @@ def _nonlinear(prob, pt, wt, cov_s, keep, j) -> str:
             other = prob.point(s, pt)
         except (NoEquilibrium, InvalidScene):
             return f"the model has no equilibrium {'above' if sign > 0 else 'below'} it within one sigma"
-        _weigh(other, prob.d, wt)
+        weigh(other, prob.d, wt)
         rises.append(other.cost - pt.cost)
     lo, hi = min(rises), max(rises)
     if lo < 0.25 or hi > 1.0:
@@ -148,7 +148,7 @@ def _bound_not_excluded(prob, pt, wt, j) -> str:
         s[j] = bound
         try:  # the bound is far: its equilibrium by the reduced march, then one Gauss-Newton step of the others
             other = prob.point(s)
-            _weigh(other, prob.d, wt)
+            weigh(other, prob.d, wt)
             # the others need to be refitted only where they might bring the cost back near the
             # minimum; a rise 50 times the threshold with them held is beyond any compensation seen
             if len(s) > 1 and pt.cost + BOUND_DCOST <= other.cost <= pt.cost + 50 * BOUND_DCOST:
@@ -156,10 +156,10 @@ def _bound_not_excluded(prob, pt, wt, j) -> str:
                 J = (other.dpred * wt[:, None])[:, ~held]
                 step = np.zeros(len(s))
                 step[~held] = np.linalg.lstsq(J, -other.r, rcond=None)[0]
-                _limit_step(step)
+                limit_step(step)
                 try:
                     moved = prob.point(np.clip(s + step, prob.lo, prob.hi), other)
-                    _weigh(moved, prob.d, wt)
+                    weigh(moved, prob.d, wt)
                     other = moved if moved.cost < other.cost else other
                 except (NoEquilibrium, InvalidScene):
                     pass
@@ -173,7 +173,7 @@ def _bound_not_excluded(prob, pt, wt, j) -> str:
     return ""
 
 
-def _physics_warnings(prob, pt, ident) -> list[str]:
+def physics_warnings(prob, pt, ident) -> list[str]:
     """Say why, in the model's terms, where a wall is contact-limited or the chain does not expand."""
     out = []
     c = chain.contact_state(pt.w, pt.T, pt.P)
@@ -194,7 +194,7 @@ def _physics_warnings(prob, pt, ident) -> list[str]:
     return out
 
 
-def _profiles(prob, pt, result, unc) -> dict:
+def profile_likelihoods(prob, pt, result, unc) -> dict:
     """Fitted u, T at every particle (the engine's verified state) with 1-sigma prediction bands."""
     keep = unc["keep"]
     out = {"u": np.asarray(result.u, float), "T": np.asarray(result.T, float), "u_stderr": None, "T_stderr": None}

@@ -41,7 +41,7 @@ __all__ = ["STUDIES", "PROBLEMS", "Study", "run_study", "add_cli",
 
 def _check_name(name: str) -> None:
     if name not in STUDIES:
-        from ..scene import nearest
+        from ..hints import nearest
 
         hint = nearest(str(name), STUDIES)
         raise InvalidScene(f"unknown study {name!r}" + (f"; did you mean '{hint}'?" if hint else "")
@@ -124,12 +124,6 @@ def _handler(args) -> int:
 def _scene_for(name: str, scene_file: str | None, settings: list[str]):
     if not settings:
         return scene_file
-    from ..scene import parse_value
+    from ..overrides import apply
 
-    changes = {}
-    for item in settings:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise InvalidScene(f"--set {item!r}: expected KEY=VALUE, e.g. --set chain.n=20", key="set")
-        changes[key.strip()] = parse_value(value.strip())
-    return load_scene(name, scene_file).replace(changes)
+    return apply(load_scene(name, scene_file), settings, where=scene_file or name)

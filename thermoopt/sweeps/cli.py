@@ -5,6 +5,7 @@ import argparse
 import sys
 
 from ..errors import InvalidScene
+from ..overrides import load_scene
 from .distributed import require_dask
 from .formats import FORMATS
 from .plan import CHUNK
@@ -36,9 +37,6 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
 
 
 def _handler(args) -> int:
-    # the command line's own --set handling, so errors name the override as `solve` does; imported
-    # here, not at the top: ``import thermoopt`` imports this package before thermoopt.cli can be imported
-    from ..cli import load_scene
 
     scene = load_scene(args.scene, getattr(args, "sets", []))
     client = None

@@ -14,18 +14,13 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .. import scene as scene_mod
+from .. import registry, scene as scene_mod
 from ..errors import InvalidScene
 from ..scene import Scene
 
 #: Keys whose values vary inside one batch, and the parameters (``chain.parameters``) they set.
-VECTOR_KEYS = {
-    "load.strain": ("strain",), "load.t_cold": ("t_cold",), "load.t_hot": ("t_hot",), "load.t_ref": ("t_ref",),
-    "load.h_wall": ("h_cold", "h_hot"), "load.h_cold": ("h_cold",), "load.h_hot": ("h_hot",),
-    "chain.E": ("E",), "chain.nu": ("nu",), "chain.k": ("k",), "chain.alpha": ("alpha",),
-    "chain.radius": ("radius",),
-}
-_H_KEYS = ("load.h_wall", "load.h_cold", "load.h_hot")
+VECTOR_KEYS = registry.batch_keys()
+_H_KEYS = registry.H_KEYS
 _RANGE_KEYS = ("start", "stop", "num", "log")
 
 
