@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import re
 
-import casadi as ca
 import numpy as np
 
-from . import chain, registry, system as casadi_system
+from . import chain, implicit, registry, system as casadi_system
 from .errors import InvalidScene
 
 PARAMETERS = registry.sensitivity_keys()
@@ -71,17 +70,14 @@ def sensitivities(result, quantities, parameters) -> dict:
     p = chain.parameter_vector(P)
     rp, dq = casadi_system.directional_functions(sys)
     cols = {name: parameter_columns(name, n, perfect) for name in parameters}
-    Jz = sys.jac_z(z, p)
-    lin = ca.Linsol("ift", "csparse", Jz.sparsity())
-    lin.sfact(Jz)
-    lin.nfact(Jz)
+    lin = implicit.Linearisation(sys.jac_z(z, p))
     slices = casadi_system.quantity_slices(n)
     out = {q: {} for q in quantities}
     for name, cs in cols.items():
         dp = np.zeros(len(p))
         dp[cs] = 1.0  # moving every listed column together: d/d(parameter) of the shared value
         if cs:
-            dz = -np.array(lin.solve(Jz, rp(z, p, dp))).ravel()
+            dz = lin.tangent(np.array(rp(z, p, dp)).ravel())
             total = np.array(dq(z, p, dz, dp)).ravel()
         else:
             total = np.zeros(slices[VECTOR_LAST].stop)

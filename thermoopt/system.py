@@ -13,7 +13,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from . import chain
+from . import chain, implicit
 
 #: Above this many particles the symbolic graph is built from mapped per-contact
 #: functions (MX) instead of one scalar expression graph (SX), to bound memory.
@@ -117,7 +117,7 @@ def sensitivities_column(sys: ChainSystem, z: np.ndarray, p: np.ndarray, idx: in
     rp, _ = directional_functions(sys)
     dp = np.zeros(len(p))
     dp[idx] = 1.0
-    return -np.array(ca.solve(sys.jac_z(z, p), rp(z, p, dp), "csparse")).ravel()
+    return implicit.tangent(sys.jac_z(z, p), np.array(rp(z, p, dp)).ravel())
 
 
 #: Reported quantities in the order the stacked CasADi output holds them.

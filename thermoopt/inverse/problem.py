@@ -16,7 +16,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .. import chain, methods, reduced, system as casadi_system
+from .. import chain, implicit, methods, reduced, system as casadi_system
 from ..errors import ConvergenceError, NoEquilibrium
 from ..scene import Scene
 from .data import Measurements
@@ -141,8 +141,8 @@ class Problem:
             if norm <= inner:
                 break
             try:
-                dz = -_linear_solve(J, r)
-            except RuntimeError:  # singular (e.g. a contact predicted open)
+                dz = -implicit.solve(J, r)
+            except ConvergenceError:  # singular (e.g. a contact predicted open)
                 return None
             lam = 1.0
             while lam >= 1 / 64:
@@ -196,11 +196,7 @@ class Problem:
         p = chain.parameter_vector(P)
         J = pt.jac if pt.jac is not None else self._eval(z, p)[1]
         rhs = np.array(self.dr_dtheta(z, p)).reshape(2 * self.n, -1)
-        try:
-            dz = -_linear_solve(J, rhs).reshape(2 * self.n, -1)
-        except RuntimeError as exc:
-            raise ConvergenceError(f"singular equilibrium Jacobian at the fitted state: {exc}",
-                                   reason="singular Jacobian") from None
+        dz = implicit.tangent(J, rhs)
         chain_rule = np.array([p_.dnatural(v) for p_, v in zip(self.free, pt.s)])
         du = P["ell"] * dz[0::2, :]
         pt.dw = du * chain_rule
@@ -209,11 +205,6 @@ class Problem:
         pt.du = du * chain_rule
         pt.dT = P["T_s"] * dz[1::2, :] * chain_rule
         pt.dpred = np.vstack([pt.du[self.iu], pt.dT[self.iT]])
-
-
-def _linear_solve(J, rhs: np.ndarray) -> np.ndarray:
-    """J^-1 rhs for the scaled residual's sparse Jacobian J (a CasADi DM; banded, so sparse LU is O(N))."""
-    return np.array(ca.solve(J, ca.DM(rhs), "csparse")).reshape(rhs.shape)
 
 
 @functools.lru_cache(maxsize=16)
