@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import chain, continuation, reduced
-from .errors import ContactLost, ConvergenceError, NoEquilibrium
+from . import chain, contacts, continuation, fastpaths, reduced
+from .errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
+from .model import model_of
 from .result import ContinuationPath
-from .system import structure, system
 
 
 @dataclass
@@ -189,7 +189,7 @@ def _scipy_corrector(tol: float, max_iter: int):
 
 def corrector_for(method: str, scene, tol: float, max_iter: int):
     """The corrector (z0, P) -> (z, iterations) of a full-system method, and its system."""
-    sys = system(*structure(scene))
+    sys = model_of(scene).casadi
     # ask the backends for no more than double precision can give this chain (see chain.residual_floor)
     inner = min(tol, max(tol * 1e-2, 2 * scene.n * 2.2e-16 * max(scene.t_cold, scene.t_hot) / max(abs(scene.dT), 1.0)))
     if method in ("newton", "kinsol", "fast_newton"):
@@ -246,12 +246,20 @@ def continue_from_closed_form(method, scene, P, mode, corrector, sys, accept):
 
 def _dT_path(P, corrector, sys, accept):
     P0 = dict(P, t_hot=P["t_cold"])
-    F, Q, T = reduced.decoupled(P0)
-    z0 = chain.join(reduced.state_from_force(F, T, P0), T, P0)
+    if chain.law_of(P).has(contacts.INVERTIBLE, contacts.ELASTIC):
+        F, Q, T = reduced.decoupled(P0)
+        z0 = chain.join(reduced.state_from_force(F, T, P0), T, P0)
+    else:  # no closed form for this law: the uniform state at dT = 0, corrected there first
+        z0, _ = corrector(start(P0), P0)
     return continuation.follow(sys, corrector, accept, P, "t_hot", P["t_cold"], z0)
 
 
 def reduced_method(scene, P: dict, opts: dict) -> Attempt:
+    model = model_of(scene)
+    if not fastpaths.REDUCED.applies(model):
+        raise InvalidScene(f"method 'reduced' needs {', '.join(fastpaths.REDUCED.missing(model))}, which the "
+                           f"{model.law.name} law of this scene does not offer; use auto or newton",
+                           key="solve.method")
     guess = opts.get("guess")
     T0 = None if guess is None else guess[1]
     F, Q, T, it = reduced.solve(P, opts["tol"], opts["max_iter"], T0=T0)
@@ -267,9 +275,14 @@ AUTO_NEWTON_MAX_N = 400
 def auto(scene, P: dict, opts: dict) -> Attempt:
     """Decoupled closed form where exact; short chains: Newton from the expansion start;
     then the reduced march; else Newton with continuation in dT."""
-    if reduced.is_decoupled(P):
+    model = model_of(scene)
+    if fastpaths.DECOUPLED.applies(model) and reduced.is_decoupled(P):
         a = reduced_method(scene, P, opts)
         a.method = "auto:decoupled"
+        return a
+    if not fastpaths.REDUCED.applies(model):  # the full system, with continuation where a direct solve fails
+        a = full("newton", scene, P, dict(opts, continuation="dT"))
+        a.method = "auto:" + a.method
         return a
     loose = not reduced.Constants(P).need(reduced.linear_profile(P)) > 0
     if len(P["radius"]) <= AUTO_NEWTON_MAX_N and not loose:  # a loose start goes to the scan below, once

@@ -133,7 +133,10 @@ def state_from_force(F: float, T: np.ndarray, P: dict, C: Constants | None = Non
     rounding unit, which a long chain amplifies N-fold in its total length.
     """
     C = _constants(P, C)
-    gamma = C.overlaps(F, C.radii(T))
+    if C.law.has(contacts.INVERTIBLE):
+        gamma = C.overlaps(F, C.radii(T))
+    else:  # no inverse to take the overlaps from: equal ones, scaled below to close the gap (a start)
+        gamma = np.ones(len(T) + 1)
     total = half_sum(gamma)
     if total > 0:
         gamma = gamma * (C.need(T) / total)

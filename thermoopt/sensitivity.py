@@ -14,6 +14,7 @@ import numpy as np
 
 from . import chain, implicit, registry, system as casadi_system
 from .errors import InvalidScene
+from .model import model_of
 
 PARAMETERS = registry.sensitivity_keys()
 QUANTITIES = casadi_system.SCALAR_QUANTITIES + casadi_system.VECTOR_QUANTITIES
@@ -62,8 +63,8 @@ def sensitivities(result, quantities, parameters) -> dict:
         if q not in QUANTITIES:
             raise InvalidScene(f"unknown quantity {q!r}; allowed: {', '.join(QUANTITIES)}", key=q)
     scene = result.scene
-    n, perfect, law = casadi_system.structure(scene)
-    sys = casadi_system.system(n, perfect, law)
+    model = model_of(scene)
+    n, perfect, sys = model.n, model.perfect, model.casadi
     P = result.params
     w, T = result.state
     z = chain.join(w, T, P)

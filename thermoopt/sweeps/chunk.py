@@ -71,7 +71,8 @@ def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int =
     ``threads``: threads for the mapped CasADi Newton. The rows depend on
     (plan, lo, hi) only, so local and Dask runs agree exactly.
     """
-    from .. import system as casadi_system
+    from .. import fastpaths, system as casadi_system
+    from ..model import model_of
     from ..solve import solve as solve_one
 
     flat = np.arange(lo, hi, dtype=np.int64)
@@ -96,6 +97,9 @@ def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int =
         gscene = plan.group_scene(gidx)
         if isinstance(gscene, InvalidScene):
             out["message"][sel] = f"invalid scene: {gscene.detail}"
+            continue
+        if not fastpaths.FIXED_POINT.applies(model_of(gscene)):
+            retry.extend(sel.tolist())  # the batched path needs an elastic power law: solve these one by one
             continue
         # each point's seed: the nearest point of its line with position a multiple of SEED_EVERY,
         # solved here even when it lies outside this chunk, so rows never depend on the chunking
