@@ -106,11 +106,6 @@ def system(n: int, perfect: tuple[bool, bool], law: str = "hertz") -> ChainSyste
     return ChainSystem(n, perfect, law)
 
 
-def structure(scene) -> tuple[int, tuple[bool, bool], str]:
-    """What the CasADi functions depend on: (N, which walls are perfect, the contact law's name)."""
-    return scene.n, (math.isinf(scene.h_cold), math.isinf(scene.h_hot)), scene.contact
-
-
 def sensitivities_column(sys: ChainSystem, z: np.ndarray, p: np.ndarray, idx: int) -> np.ndarray:
     """dz/dp_idx at an equilibrium (implicit function theorem): one sparse solve, with dr/dp_idx
     as a forward-mode directional derivative."""

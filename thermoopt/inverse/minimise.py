@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .. import chain, system as casadi_system
+from .. import chain
+from ..model import chain_model
 from ..errors import InvalidScene, NoEquilibrium
 from .problem import Point, Problem, weigh
 
@@ -213,7 +214,7 @@ def _full_space_solver(key, shape, hessian: str):
     n, perfect, law, free_sig, iu, iT, S_bytes = key
     S = np.frombuffer(S_bytes, dtype=float).reshape(shape)
     k = shape[1]
-    sys = casadi_system.system(n, perfect, law)
+    sys = chain_model(n, perfect, law).casadi
     m = len(iu) + len(iT)
     z = ca.SX.sym("z", 2 * n)
     s = ca.SX.sym("s", k)

@@ -19,6 +19,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from .. import batch
+from ..model import chain_model
 from ..errors import InvalidScene, NoEquilibrium
 from .plan import Plan
 
@@ -71,7 +72,7 @@ def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int =
     ``threads``: threads for the mapped CasADi Newton. The rows depend on
     (plan, lo, hi) only, so local and Dask runs agree exactly.
     """
-    from .. import fastpaths, system as casadi_system
+    from .. import fastpaths
     from ..model import model_of
     from ..solve import solve as solve_one
 
@@ -135,7 +136,7 @@ def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int =
             pos = np.minimum(pos, len(s_) - 1)
             found = f_all[s_][order_[pos]] == seed_all[s_]
             seed_idx = np.where(found, order_[pos], -1)
-            sol = batch.solve(Pb, tol, seed_idx, sys=_system_getter(casadi_system, gscene.n, walls, gscene.contact),
+            sol = batch.solve(Pb, tol, seed_idx, sys=_system_getter(gscene.n, walls, gscene.contact),
                               threads=threads)
             mine = s_ < len(sel)  # extra seeds are not rows of this chunk
             rows = sel[s_[mine]]
@@ -165,10 +166,10 @@ def _seed_of(flat: np.ndarray, n_last: int) -> np.ndarray:
     return flat - pos + near
 
 
-def _system_getter(casadi_system, n: int, walls: tuple, law: str):
+def _system_getter(n: int, walls: tuple, law: str):
     def get():
         with batch.casadi_lock():
-            return casadi_system.system(n, walls, law)
+            return chain_model(n, walls, law).casadi
 
     return get
 
