@@ -18,7 +18,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .. import chain, registry
+from .. import chain, contacts, laws, registry
 from ..errors import InvalidScene
 from ..scene import Scene, nearest
 
@@ -180,10 +180,13 @@ def crossover_h(scene: Scene, walls=("h_cold", "h_hot")) -> float:
     """4k/(pi a) (W/(m^2 K)): where the wall's convection equals its contact conductance.
 
     There the data are most sensitive to h, so it is the start of a fit whose
-    scene gives no finite h. ``a`` is the closed-form contact radius R sqrt(eps).
+    scene gives no finite h. ``a`` is the wall contact's radius at the affine
+    overlap 2 R eps under the scene's law (R sqrt(eps) for Hertz).
     """
     i = [0 if w == "h_cold" else scene.n - 1 for w in walls if w in ("h_cold", "h_hot")] or [0]
-    a = scene.radius[i] * math.sqrt(scene.strain)
+    R = scene.radius[i]
+    a = contacts.get(scene.contact).radius(2 * R * scene.strain,
+                                           {"R_star": R / 2, "E_star": laws.ghost_modulus(scene.E[i], scene.nu[i])})
     return float(np.mean(4 * scene.k[i] / (math.pi * a)))
 
 
