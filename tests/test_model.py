@@ -20,7 +20,7 @@ def test_chain_model_is_a_frozen_path_graph():
         m.n = 7
     with pytest.raises(ValueError):
         m.edges_i[0] = 3
-    assert [p.name for p in fastpaths.applicable(m)] == ["decoupled", "reduced", "fixed_point"]
+    assert [p.name for p in fastpaths.applicable(m)] == ["decoupled", "compiled", "reduced", "fixed_point"]
 
 
 class GeneralHertz(Hertz):
@@ -72,3 +72,22 @@ def test_sweeps_solve_points_one_by_one_without_the_fixed_point(extra_laws):
     ref = thermoopt.sweep(thermoopt.Scene.from_dict({**BASE, "sweep": {"load.t_hot": [400.0, 600.0]}}))
     assert list(rows["converged"]) == [True, True]
     np.testing.assert_allclose(rows["force"], ref["force"], rtol=1e-9)
+
+
+@pytest.mark.parametrize("n", [1, 2, 10, 64])
+@pytest.mark.parametrize("material, dT", [("SS304", 300.0), ("PTFE", 100.0), ("Al", -150.0)])
+def test_compiled_start_is_the_expansion_start_and_verifies(n, material, dT):
+    from thermoopt import chain, compiled, methods
+    from thermoopt.solve import scene_parameters
+
+    sc = thermoopt.Scene.from_dict({"chain": {"n": n, "radius": 1e-3, "material": material},
+                                    "load": {"strain": 0.02, "t_cold": 400, "t_hot": 400 + dT, "t_ref": 300,
+                                             "h_wall": 1e5}})
+    P = scene_parameters(sc)
+    fn = compiled.compiled(model_of(sc), 1e-12, 50)
+    np.testing.assert_allclose(np.asarray(fn.start(chain.parameter_vector(P))).ravel(), methods.start(P),
+                               rtol=1e-12, atol=1e-12)
+    fast = thermoopt.solve(sc)
+    slow = thermoopt.solve(sc, method="reduced")
+    assert fast.method == "auto:newton" and fast.force == pytest.approx(slow.force, rel=1e-9)
+    np.testing.assert_allclose(fast.T, slow.T, rtol=1e-11)

@@ -15,6 +15,9 @@ path tests a law or a model by name.
   carries the same F and Q, so an invertible law gives every overlap from F.
   Needs a chain, an invertible law and constant properties (a history, such
   as Thornton-Ning's largest overlap, is a constant of the march).
+- ``COMPILED``: short chains (``compiled.MAX_N``): the expansion start, Newton and
+  the contact state as three compiled CasADi calls; its start is exact for a
+  power law.
 - ``FIXED_POINT``: the batched explicit fixed point of sweeps: at given
   temperatures the chain force is explicit, which needs a power law, and the
   answer must not depend on a load path (elastic).
@@ -52,7 +55,10 @@ FIXED_POINT = FastPath("fixed_point", frozenset({"chain", "constant_properties",
                                                  contacts.ELASTIC}),
                        "the batched explicit fixed point of sweeps")
 
-ALL = (DECOUPLED, REDUCED, FIXED_POINT)
+COMPILED = FastPath("compiled", frozenset({"chain", "constant_properties", contacts.POWER_LAW, contacts.ELASTIC}),
+                    "start, Newton and contact state of a short chain as compiled CasADi calls")
+
+ALL = (DECOUPLED, COMPILED, REDUCED, FIXED_POINT)
 
 
 def applicable(model) -> list[FastPath]:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import chain, contacts, continuation, fastpaths, reduced
+from . import chain, compiled, contacts, continuation, fastpaths, reduced
 from .errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
 from .model import model_of
 from .result import ContinuationPath
@@ -187,11 +187,17 @@ def _scipy_corrector(tol: float, max_iter: int):
     return corrector
 
 
-def corrector_for(method: str, scene, tol: float, max_iter: int):
+def _inner_tol(P: dict, tol: float) -> float:
+    """What to ask of a backend: no more than double precision can give this chain (see chain.residual_floor)."""
+    n = len(P["radius"])
+    dT = abs(P["t_hot"] - P["t_cold"])
+    return min(tol, max(tol * 1e-2, 2 * n * 2.2e-16 * max(P["t_cold"], P["t_hot"]) / max(dT, 1.0)))
+
+
+def corrector_for(method: str, scene, tol: float, max_iter: int, P: dict | None = None):
     """The corrector (z0, P) -> (z, iterations) of a full-system method, and its system."""
     sys = model_of(scene).casadi
-    # ask the backends for no more than double precision can give this chain (see chain.residual_floor)
-    inner = min(tol, max(tol * 1e-2, 2 * scene.n * 2.2e-16 * max(scene.t_cold, scene.t_hot) / max(abs(scene.dT), 1.0)))
+    inner = _inner_tol(chain.parameters(scene, chain.scales_for(scene)) if P is None else P, tol)
     if method in ("newton", "kinsol", "fast_newton"):
         return _rootfinder_corrector(method, sys, inner, max_iter), sys
     if method == "ipopt":
@@ -207,7 +213,7 @@ def corrector_for(method: str, scene, tol: float, max_iter: int):
 def full(method: str, scene, P: dict, opts: dict) -> Attempt:
     """A full-system method: direct solve from the start, else continuation in dT (or strain)."""
     tol, max_iter = opts["tol"], opts["max_iter"]
-    corrector, sys = corrector_for(method, scene, tol, max_iter)
+    corrector, sys = corrector_for(method, scene, tol, max_iter, P)
     accept = lambda z, PP: check(*chain.split(z, PP), PP, tol)
     guess = opts.get("guess")
     z0 = chain.join(guess[0], guess[1], P) if guess is not None else start(P, opts.get("start", "expansion"))
@@ -280,6 +286,10 @@ def auto(scene, P: dict, opts: dict) -> Attempt:
         a = reduced_method(scene, P, opts)
         a.method = "auto:decoupled"
         return a
+    if model.n <= compiled.MAX_N and fastpaths.COMPILED.applies(model):
+        a = _compiled(model, P, opts)
+        if a is not None:
+            return a
     if not fastpaths.REDUCED.applies(model):  # the full system, with continuation where a direct solve fails
         a = full("newton", scene, P, dict(opts, continuation="dT"))
         a.method = "auto:" + a.method
@@ -307,6 +317,22 @@ def auto(scene, P: dict, opts: dict) -> Attempt:
     a.method = "auto:" + a.method
     a.notes.append(f"the reduced march did not verify ({reason}); used newton")
     return a
+
+
+def _compiled(model, P: dict, opts: dict) -> Attempt | None:
+    """The compiled small-chain path; None where its answer does not verify (auto goes on)."""
+    if opts.get("guess") is not None or opts.get("start", "expansion") != "expansion":
+        return None
+    tol = opts["tol"]
+    try:
+        z, it = compiled.compiled(model, _inner_tol(P, tol), opts["max_iter"])(chain.parameter_vector(P))
+    except RuntimeError:  # a numerical failure inside CasADi: the general path decides
+        return None
+    w, T = chain.split(z, P)
+    verdict = verify(w, T, P, tol)
+    if not verdict[0]:
+        return None
+    return Attempt(w, T, iterations=it, model="full", method="auto:newton", verified=verdict)
 
 
 def run(method: str, scene, P: dict, opts: dict) -> Attempt:
