@@ -52,6 +52,22 @@ def size(P: dict) -> int:
     return int(np.shape(P["strain"])[0])
 
 
+def as_batch(P: dict) -> dict:
+    """One scene's parameter mapping as a batch of one (arrays as (N, 1) views, scalars as (1,)),
+    so that the single scene uses the batched code itself rather than a copy of it."""
+    out = {}
+    for name, v in P.items():
+        if name.startswith("_"):
+            continue
+        if name in chain.ARRAYS:
+            out[name] = np.asarray(v, dtype=float)[:, None]
+        elif isinstance(v, (int, float, np.floating)):
+            out[name] = np.array([float(v)])
+        else:
+            out[name] = v
+    return out
+
+
 def take(P: dict, idx) -> dict:
     """The sub-batch of scenes ``idx`` (an index array or boolean mask)."""
     out = {}

@@ -234,6 +234,10 @@ def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None
         F, Q, T = decoupled(P)
         return F, Q, T, 0
     C = Constants(P)
+    if T0 is None and C.law.has(contacts.POWER_LAW, contacts.ELASTIC):
+        settled = _fixed_point(P, C, tol)
+        if settled is not None:
+            return settled
     T = linear_profile(P) if T0 is None else np.array(T0, dtype=float)
     try:
         F = force_at_temperatures(T, P, C)
@@ -296,8 +300,7 @@ def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None
         fresh = False
         y, c, T, norm = y_try, c_try, T_try, float(np.max(np.abs(c_try)))
     # what double precision resolves in the end conditions of a long chain (see chain.residual_floor)
-    resolvable = 10 * len(T) * _EPS * max(1.0, max(abs(P["t_cold"]), abs(P["t_hot"])) / P["T_s"])
-    if not norm <= max(tol, resolvable):
+    if not norm <= max(tol, _resolvable(P, len(T))):
         # Broyden stalled (near a fold of the end conditions, e.g. close to contact loss):
         # bracket the geometric end condition in F, with the heat condition solved inside
         try:
@@ -306,6 +309,43 @@ def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None
         except (ContactLost, ConvergenceError):
             pass
     return F_s * math.exp(y[0]), y[1] * Q_s, T, it
+
+
+def _fixed_point(P: dict, C: Constants, tol: float):
+    """(F, Q, T, iterations) by the explicit fixed point of ``batch`` on this scene as a batch of one,
+    or None where it does not settle to the end conditions (Broyden takes over).
+
+    At settled temperatures the force closes the gap exactly; the heat flow is then
+    corrected once for the rounding of the march's cumulative sum (which a long chain
+    amplifies at the hot wall), as the Broyden closure would.
+    """
+    from . import batch  # batch builds on this module
+
+    Pb = batch.as_batch(P)
+    T, it, ok = batch.fixed_point(Pb, batch.linear_profile(Pb))
+    if not ok[0]:
+        return None
+    T = T[:, 0]
+    try:
+        F = force_at_temperatures(T, P, C)
+    except ContactLost:
+        return None
+    Q, _ = series_heat(F, P, T, C)
+    target = max(tol * 1e-3, _resolvable(P, len(T)))
+    for k in range(3):
+        c, T = closure(F, Q, P, T, C)
+        if np.max(np.abs(c)) <= target:
+            return F, Q, T, int(it[0]) + k + 1
+        # Newton on Q alone: T_N = t_cold + Q A in the march's own rounded sums, G frozen
+        G_N = C.conductances(F, T)[-1]
+        A = (T[-1] - P["t_cold"]) / Q
+        Q = Q + c[1] * P["Q_s"] / (G_N * A + 1)
+    return None
+
+
+def _resolvable(P: dict, n: int) -> float:
+    """What double precision resolves in the scaled end conditions of a chain of n (see chain.residual_floor)."""
+    return 10 * n * _EPS * max(1.0, max(abs(P["t_cold"]), abs(P["t_hot"])) / P["T_s"])
 
 
 def _geometry_at(F: float, P: dict, T: np.ndarray, C: Constants):
