@@ -69,24 +69,22 @@ def read(path: PathLike, box: Sequence[float] | None = None, materials=None,
     text = _read_text(path, name, MAX_BYTES)
     if _is_dump(os.fspath(path), text):
         return _dump_from_text(text, name, materials, default_material, box, sides, OVERLAP_BOUND)
-    if box is None:
-        raise InvalidScene("a CSV packing needs packing.box = [Lx, Ly, H0] (m; Ly = 0 for a 2-D monolayer)",
-                           key="packing.box", source=name)
-    return _csv_from_text(text, name, box, materials, default_material, sides or "periodic", OVERLAP_BOUND)
+    return _csv_from_text(text, name, box, materials, default_material, sides, OVERLAP_BOUND)
 
 
-def read_csv(path: PathLike, box: Sequence[float], materials: Mapping | None = None,
+def read_csv(path: PathLike, box: Sequence[float] | None, materials: Mapping | None = None,
              default_material: MaterialSpec | None = None, source: str | None = None, *,
-             sides: str = "periodic", max_bytes: int = MAX_BYTES,
+             sides: str | None = None, max_bytes: int = MAX_BYTES,
              overlap_bound: float = OVERLAP_BOUND) -> Packing:
     """The packing in the CSV file ``path`` (columns x, y, z, radius[, material], m at t_ref).
 
     ``box = [Lx, Ly, H0]`` (m): lateral periods or side-wall spacings and the reference wall gap;
-    ``Ly = 0`` makes a 2-D monolayer. ``materials``: a scene's material table (name -> Material,
+    ``Ly = 0`` makes a 2-D monolayer; ``None`` takes the box from a comment line
+    ``# box = [Lx, Ly, H0]`` as ``write_csv`` writes it. ``materials``: a scene's material table (name -> Material,
     library name or inline table {E, nu, k, alpha}); names not in it are looked up in the library.
     ``default_material`` is used for every row when there is no material column (and for empty
     cells). ``source`` names the file in messages (default ``path``). ``sides``: 'periodic' (x, y
-    wrapped into the periods) or 'walls'. Raises ``InvalidScene`` naming the file and row.
+    wrapped into the periods) or 'walls'; ``None``: from a comment ``sides = ...``, else 'periodic'. Raises ``InvalidScene`` naming the file and row.
     """
     name = source or os.fspath(path)
     text = _read_text(path, name, max_bytes)
@@ -153,6 +151,13 @@ def _bad(name: str, message: str, key: str = "packing.file") -> InvalidScene:
 
 # ------------------------------------------------------------------ CSV
 def _csv_from_text(text, name, box, materials, default_material, sides, bound) -> Packing:
+    comment_box, comment_sides = _comment_box(text)
+    if box is None:
+        if comment_box is None:
+            raise InvalidScene("a CSV packing needs packing.box = [Lx, Ly, H0] (m; Ly = 0 for a 2-D monolayer)",
+                               key="packing.box", source=name)
+        box = comment_box
+    sides = sides or comment_sides or "periodic"
     Lx, Ly, H0 = _check_box(box, name)
     if sides not in SIDES:
         raise _bad(name, f"packing.sides = {sides!r}; allowed: {', '.join(SIDES)}", "packing.sides")
@@ -192,6 +197,24 @@ def _csv_from_text(text, name, box, materials, default_material, sides, bound) -
         Ly = float(2.0 * radii.mean())
     index_of, mats, names = _material_table(labels, materials, default_material, name, where)
     return _checked(name, where, centres, radii, index_of, mats, names, Lx, Ly, H0, sides, dim, bound)
+
+
+def _comment_box(text):
+    """``box`` and ``sides`` from the comment line ``write_csv`` puts first, or None."""
+    import re
+
+    for line in text.splitlines():
+        if not line.lstrip().startswith("#"):
+            break
+        m = re.search(r"box\s*=\s*\[([^\]]*)\]", line)
+        if m:
+            try:
+                box = [float(v) for v in m.group(1).split(",")]
+            except ValueError:
+                return None, None
+            found = re.search(r"sides\s*=\s*(\w+)", line)
+            return box, (found.group(1) if found else None)
+    return None, None
 
 
 def _check_box(box, name):
@@ -496,7 +519,7 @@ def _check_pairs(name, where, centres, radii, Lx, Ly, sides, dim, bound) -> None
     pairs = near_pairs(centres, 2.0 * float(radii.max()), lengths, dims=dim)
     if not len(pairs):
         return
-    d = np.linalg.norm(separations(centres, pairs, lengths), axis=1)
+    d = np.linalg.norm(separations(centres, pairs, lengths, dim), axis=1)
     overlap = radii[pairs[:, 0]] + radii[pairs[:, 1]] - d
     relative = overlap / np.minimum(radii[pairs[:, 0]], radii[pairs[:, 1]])
     deep = np.flatnonzero(relative > bound)

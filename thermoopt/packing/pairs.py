@@ -22,11 +22,13 @@ def near_pairs(centres: np.ndarray, cutoff: float, lengths: tuple[float, float] 
     return tree.query_pairs(cutoff, output_type="ndarray")
 
 
-def separations(centres: np.ndarray, pairs: np.ndarray, lengths: tuple[float, float] | None) -> np.ndarray:
-    """Minimum-image vectors x_j - x_i (P, 3) of ``pairs`` (periodic in x, y when ``lengths`` is given)."""
+def separations(centres: np.ndarray, pairs: np.ndarray, lengths: tuple[float, float] | None,
+                dims: int = 3) -> np.ndarray:
+    """Minimum-image vectors x_j - x_i (P, 3) of ``pairs`` (periodic in x, y when ``lengths`` is given;
+    ``dims = 2``: periodic in x only, y being the monolayer's plane)."""
     d = centres[pairs[:, 1]] - centres[pairs[:, 0]]
     if lengths is not None:
-        for axis, L in enumerate(lengths):
+        for axis, L in enumerate(lengths[: 1 if dims == 2 else 2]):
             d[:, axis] -= L * np.round(d[:, axis] / L)
     return d
 
