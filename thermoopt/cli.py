@@ -23,7 +23,7 @@ from .errors import InvalidData, InvalidScene, NoEquilibrium
 from .scene import CONTINUATION, METHODS, Scene, parse_value
 
 #: Feature modules that add a subcommand each.
-PLUGINS = ("thermoopt.sweeps", "thermoopt.inverse", "thermoopt.studies")
+PLUGINS = ("thermoopt.sweeps", "thermoopt.inverse", "thermoopt.studies", "thermoopt.packing.cli")
 
 #: ``solve`` flags that set a [solve] key: (flag, dest, key, help).
 SOLVE_FLAGS = (
