@@ -254,8 +254,11 @@ def _numbers(fields, columns, name, where) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ materials
-def _material_table(labels, table, default, name, where):
-    """Per-row material index, the tuple of distinct materials, and the label each was given by."""
+def _material_table(labels, table, default, name, where, types=False):
+    """Per-row material index, the tuple of distinct materials, and the label each was given by.
+
+    A label is looked up in ``table`` (case-insensitive), then, for CSV names, in the library; an
+    empty label, or a dump type the table does not name, takes ``default``."""
     resolved: dict[str, int] = {}
     mats: list[Material] = []
     names: list[str] = []
@@ -263,36 +266,43 @@ def _material_table(labels, table, default, name, where):
     for k, label in enumerate(labels):
         key = label.strip()
         if key not in resolved:
-            if key:
-                mat = _named_material(key, table, f"{name} {where[k]} material")
-            elif default is not None:
+            mat = _find(key, table, name, where[k]) if key else None
+            if mat is None and key and not types:
+                try:
+                    mat = lookup(key, where="material")
+                except InvalidScene as exc:
+                    raise _bad(name, f"{where[k]}: {exc.detail}", "packing.material") from None
+            if mat is None and default is not None:
                 mat = _as_material(default, "default_material", name)
-            else:
-                raise _bad(name, f"{where[k]}: no material (the file has no material column or an empty cell) "
-                                 "and no default; give packing.material", "packing.material")
+            if mat is None:
+                what = f"{key} has no material" if types and key else "no material (no material column or an empty cell)"
+                raise _bad(name, f"{where[k]}: {what} and no default is given; give packing.material",
+                           "packing.material")
             pos = next((i for i, m in enumerate(mats) if m == mat), None)
             if pos is None:
                 mats.append(mat)
-                names.append(key or mat.name)
+                names.append(key if key and (not types or _find(key, table, name, where[k])) else mat.name)
                 pos = len(mats) - 1
             resolved[key] = pos
         index[k] = resolved[key]
     return index, tuple(mats), tuple(names)
 
 
-def _named_material(key: str, table, where: str) -> Material:
-    if table:
-        for name, spec in table.items():
-            if str(name) == key or str(name).strip().lower() == key.lower():
-                return _as_material(spec, f"materials.{name}", where)
-    return lookup(key, where=where)
+def _find(key: str, table, name: str, where: str) -> Material | None:
+    for label, spec in (table or {}).items():
+        if str(label) == key or str(label).strip().lower() == key.lower():
+            return _as_material(spec, f"materials.{label}", name)
+    return None
 
 
 def _as_material(spec, key: str, name: str) -> Material:
     if isinstance(spec, Material):
         return spec
     if isinstance(spec, str):
-        return lookup(spec, where=key)
+        try:
+            return lookup(spec, where=key)
+        except InvalidScene as exc:
+            raise _bad(name, exc.detail, key) from None
     if isinstance(spec, Mapping):
         try:
             return Material(**dict(spec))
@@ -401,7 +411,7 @@ def _dump_from_text(text, name, materials, default_material, box, sides, bound) 
     labels = [f"type {t}" for t in types]
     table = _type_table(materials, default_material, name)
     index_of, mats, names = _material_table(labels if "type" in get else [""] * n,
-                                            table, default_material, name, where)
+                                            table, default_material, name, where, types=True)
     if sides not in SIDES:
         raise _bad(name, f"packing.sides = {sides!r}; allowed: {', '.join(SIDES)}", "packing.sides")
     return _checked(name, where, centres, radii, index_of, mats, names, Lx, Ly, H0, sides, dim, bound)
