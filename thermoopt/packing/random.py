@@ -76,7 +76,7 @@ def random_packing(n: int, radius: float, spread: float = 0.0, box: Sequence[flo
         centres, radii, L, status = _pack_relax(ratios, aspect, units, sides, rng, dim)
         label = f"random placement + soft-sphere compression to jamming ({status})"
     scale = radius  # every length above is in units of the mean radius
-    centres, radii, L = centres * scale, radii * scale, [v * scale for v in L]
+    centres, radii, L = centres * scale, radii * scale, [float(v) * scale for v in L]
     Lx, Ly, H0 = L
     if dim == 2:
         centres[:, 1] = radius
@@ -99,9 +99,9 @@ def write_csv(packing: Packing, path: str | os.PathLike) -> None:
     names are the packing's labels; a material not in the library needs the scene's table to read."""
     names = packing.names if len(packing.names) == len(packing.materials) else \
         tuple(m.name for m in packing.materials)
-    Ly = 0.0 if packing.dim == 2 else packing.Ly
+    Lx, Ly, H0 = csv_box(packing)
     with atomic_write(path) as fh:
-        fh.write(f"# box = [{packing.Lx!r}, {Ly!r}, {packing.H0!r}]  # m; sides = {packing.sides}\n")
+        fh.write(f"# box = [{Lx!r}, {Ly!r}, {H0!r}]  # m; sides = {packing.sides}\n")
         fh.write("x,y,z,radius,material\n")
         for (x, y, z), r, m in zip(packing.centres.tolist(), packing.radii.tolist(), packing.material.tolist()):
             fh.write(f"{x!r},{y!r},{z!r},{r!r},{names[m]}\n")
@@ -109,7 +109,7 @@ def write_csv(packing: Packing, path: str | os.PathLike) -> None:
 
 def csv_box(packing: Packing) -> list[float]:
     """The ``box = [Lx, Ly, H0]`` (m) a scene gives with this packing's CSV (Ly = 0 in 2-D)."""
-    return [packing.Lx, 0.0 if packing.dim == 2 else packing.Ly, packing.H0]
+    return [float(packing.Lx), 0.0 if packing.dim == 2 else float(packing.Ly), float(packing.H0)]
 
 
 # ------------------------------------------------------------------ checks
@@ -282,9 +282,15 @@ class _Energy:
         dt, dt_max, alpha, since = 0.05, 0.5, 0.1, 0
         pairs, anchor = near_pairs(x, self.cutoff + self.skin, self.lengths, self.dim), x.copy()
         e, f = self.forces(x, pairs, H)
-        for _ in range(self.max_steps):
-            if e < 1e-18 * len(x) or np.abs(f).max() < 1e-12:
+        previous = np.inf
+        for step in range(self.max_steps):
+            # only jammed or not matters: stop once that is clear (well below the bound, or stalled above it)
+            if e < 1e-3 * self.jammed or np.abs(f).max() < 1e-12:
                 break
+            if step % 250 == 0:
+                if e > self.jammed and e > 0.98 * previous:
+                    break
+                previous = e
             power = float(np.sum(f * v))
             if power > 0:
                 fn, vn = np.linalg.norm(f), np.linalg.norm(v)
