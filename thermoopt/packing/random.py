@@ -17,7 +17,7 @@ Two generators, chosen by ``method``:
   returns the first jammed state: a spanning network whose contacts overlap
   by at most about 1e-3 R (contacts at t_ref; their force is the solver's
   business), rattlers left where they are. Packing fractions come out below
-  the LS ones (about 0.59 for equal spheres in 3-D with periodic sides).
+  the LS ones (0.59 to 0.62 for 100 to 1000 equal spheres in 3-D, periodic sides).
 
 ``"auto"`` takes ``ls`` when spheropack is installed and no fixed lateral
 ``box`` is asked for, else ``relax``. Both are deterministic for a seed.
