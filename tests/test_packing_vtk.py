@@ -87,3 +87,21 @@ def test_vtu_without_contacts_and_bad_shapes(tmp_path):
         write_vtu(path, X, RADII, {"T": [1.0, 2.0]}, [], [], {})
     with pytest.raises(ValueError, match="walls"):
         write_vtu(path, X, RADII, {}, [0], [-7], {})
+
+
+def test_vtu_read_back_by_vtk_itself(tmp_path):
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    path = tmp_path / "p.vtu"
+    write_vtu(path, X, RADII, {"T": T, "displacement": U}, CI, CJ, {"force": FORCE, "heat": HEAT}, box=BOX)
+    reader = vtk.vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    grid = reader.GetOutput()
+    assert (grid.GetNumberOfPoints(), grid.GetNumberOfCells()) == (7, 7)
+    T_read = vtk_to_numpy(grid.GetPointData().GetArray("T"))
+    assert T_read[1] == 310.0 and np.isnan(T_read[2])  # NaN survives: the reason for binary arrays
+    np.testing.assert_array_equal(vtk_to_numpy(grid.GetCellData().GetArray("force"))[3:], FORCE)
+    line = grid.GetCell(4)
+    assert [line.GetPointId(k) for k in range(2)] == [0, 4]
