@@ -192,8 +192,8 @@ def _csv_from_text(text, name, box, materials, default_material, sides, bound) -
     if dim == 2:
         off = np.flatnonzero(centres[:, 1] != centres[0, 1])
         if len(off):
-            raise _bad(name, f"{where[off[0]]}: y = {centres[off[0], 1]!r} differs from the first row's "
-                             f"{centres[0, 1]!r}; box Ly = 0 declares a 2-D packing with every y equal")
+            raise _bad(name, f"{where[off[0]]}: y = {float(centres[off[0], 1])!r} differs from the first row's "
+                             f"{float(centres[0, 1])!r}; box Ly = 0 declares a 2-D packing with every y equal")
         Ly = float(2.0 * radii.mean())
     index_of, mats, names = _material_table(labels, materials, default_material, name, where)
     return _checked(name, where, centres, radii, index_of, mats, names, Lx, Ly, H0, sides, dim, bound)
