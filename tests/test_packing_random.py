@@ -103,6 +103,7 @@ def test_spheropack_route_when_installed():
 @pytest.mark.parametrize("kw, key", [(dict(n=0), "n"), (dict(radius=-1.0), "radius"), (dict(spread=1.0), "spread"),
                                      (dict(aspect=0.0), "aspect"), (dict(sides="open"), "sides"), (dict(dim=1), "dim"),
                                      (dict(method="fast"), "method"), (dict(box=(1e-3,)), "box"),
+                                     (dict(box=(1.5e-3, 5e-3), method="relax"), "box"),
                                      (dict(seed=-1), "seed")])
 def test_bad_arguments(kw, key):
     args = dict(n=10, radius=R) | kw

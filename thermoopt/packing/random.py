@@ -73,6 +73,9 @@ def random_packing(n: int, radius: float, spread: float = 0.0, box: Sequence[flo
         label = f"spheropack Lubachevsky-Stillinger ({status})"
     else:
         units = None if lateral is None else [v / radius for v in lateral]
+        if units is not None and min(units) <= 2.0 * ratios.max():
+            raise InvalidScene(f"box = {tuple(box)!r}: the largest sphere (diameter {2 * radius * ratios.max():.4g} m) "
+                               "does not fit between the sides; allowed: lateral sizes above it", key="box")
         centres, radii, L, status = _pack_relax(ratios, aspect, units, sides, rng, dim)
         label = f"random placement + soft-sphere compression to jamming ({status})"
     scale = radius  # every length above is in units of the mean radius
