@@ -24,7 +24,7 @@ from .overrides import load_scene
 from .scene import CONTINUATION, METHODS, Scene
 
 #: Feature modules that add a subcommand each.
-PLUGINS = ("thermoopt.sweeps", "thermoopt.inverse", "thermoopt.studies")
+PLUGINS = ("thermoopt.sweeps", "thermoopt.inverse", "thermoopt.studies", "thermoopt.packing.cli")
 
 #: ``solve`` flags that set a [solve] key: (flag, dest, key, help).
 SOLVE_FLAGS = (
