@@ -7,7 +7,7 @@ finite-difference Jacobian, on thermoopt's own scaled per-particle residual
 the comparison isolates the solver. Both sides are timed end to end from
 Python (scene -> force and heat), with the garbage collector off while timing
 (as ``timeit`` does), and both answers pass the same verifier
-(``thermoopt.methods.check``) at the same tolerance; the scipy tolerance
+(``thermoopt.verify.check``) at the same tolerance; the scipy tolerance
 ``xtol`` starts at ``tol`` and is tightened (x 1e-3, once) when the first
 answer does not verify.
 """
@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 import thermoopt
-from thermoopt import chain, methods
+from thermoopt import chain, methods, verify
 
 from .common import (METHODS, STEEL, Config, Context, Section, fmt_num, fmt_time, md_table, quiet_native, scene,
                      scene_key, timed)
@@ -41,7 +41,8 @@ def scipy_root(sc: thermoopt.Scene, method: str = "hybr", xtol: float = 1e-10, t
     w, T = chain.split(np.asarray(sol.x), P)
     q = chain.chain_quantities(w, T, P)
     elapsed = time.perf_counter() - t0
-    ok, res, why = methods.check(w, T, P, tol)
+    v = verify.check(w, T, P, tol)
+    ok, res, why = v.ok, v.residual, v.reason
     return {"time": elapsed, "force": float(q["force"]), "heat": float(q["heat"]), "residual": float(res),
             "verified": bool(ok), "why": why, "nfev": int(sol.nfev), "xtol": xtol}
 

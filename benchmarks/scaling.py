@@ -42,7 +42,7 @@ def banded_newton(sc, tol: float = 1e-10, max_iter: int = 40):
     """(w, T, iterations, verified, residual) by banded Newton on the full system (see the module doc)."""
     from scipy.linalg import solve_banded
 
-    from thermoopt import chain, methods
+    from thermoopt import chain, methods, verify
 
     P = chain.parameters(sc, chain.scales_for(sc))
     z = methods.start(P, "expansion")
@@ -80,7 +80,8 @@ def banded_newton(sc, tol: float = 1e-10, max_iter: int = 40):
             break  # no more progress: the residual sits at its rounding floor
         z, r = z_try, r_try
     w, T = chain.split(z, P)
-    ok, res, _ = methods.check(w, T, P, tol)
+    v = verify.check(w, T, P, tol)
+    ok, res = v.ok, v.residual
     return w, T, it, ok, res
 
 

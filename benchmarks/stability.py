@@ -92,11 +92,11 @@ def _agrees(F, Q, truth) -> bool:
 def classify_state(w, T, P, tol, truth) -> tuple[int, str]:
     """Class of a returned state (w, T), checked here: overlaps, residual, and the reference.
 
-    The residual verdict is the engine's verifier (``methods.check``: tol, or
+    The residual verdict is the engine's verifier (``verify.check``: tol, or
     the double-precision floor of the chain); the overlaps and the comparison
     with the reference are made here.
     """
-    from thermoopt import chain, methods
+    from thermoopt import chain, verify
 
     w, T = np.asarray(w, float), np.asarray(T, float)
     if not (np.all(np.isfinite(w)) and np.all(np.isfinite(T))):
@@ -107,9 +107,9 @@ def classify_state(w, T, P, tol, truth) -> tuple[int, str]:
     if n_open:
         # every residual vanishes on the open chain: a small one there is the false root
         return (FALSE_ROOT if res <= max(tol, 1e-8) else NOCONV), f"{n_open} open contacts, residual {res:.2g}"
-    ok, res, why = methods.check(w, T, P, tol)
-    if not ok:
-        return NOCONV, why[:100]
+    v = verify.check(w, T, P, tol)
+    if not v.ok:
+        return NOCONV, v.reason[:100]
     q = chain.chain_quantities(w, T, P, c)
     if not truth["exists"]:
         return OTHER, "a closed state where the reference finds none"

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import thermoopt
-from thermoopt import chain, continuation, methods
+from thermoopt import chain, continuation, methods, verify
 from thermoopt.solve import scene_parameters
 from engine_helpers import scene
 
@@ -34,7 +34,7 @@ def test_steps_grow_on_easy_paths():
     assert r.path is None
     P = scene_parameters(sc)
     corrector, sys = methods.corrector_for("newton", sc, 1e-10, 50)
-    accept = lambda z, PP: methods.check(*chain.split(z, PP), PP, 1e-10)
+    accept = lambda z, PP: verify.check(*chain.split(z, PP), PP, 1e-10)
     z, path, _ = methods._dT_path(P, corrector, sys, accept)
     steps = np.diff(path.values)
     assert len(steps) <= 4 and steps[-1] >= steps[0] or len(steps) <= 2
@@ -48,7 +48,7 @@ def test_step_floor_raises_clear_error():
     def failing(z0, PP):
         return z0 * np.nan, 1
 
-    accept = lambda z, PP: methods.check(*chain.split(z, PP), PP, 1e-10)
+    accept = lambda z, PP: verify.check(*chain.split(z, PP), PP, 1e-10)
     z0 = methods.start(dict(P, t_hot=P["t_cold"]))
     with pytest.raises(thermoopt.ConvergenceError, match="stalled at 300.*step fell below"):
         continuation.follow(sys, failing, accept, P, "t_hot", P["t_cold"], z0, min_step=1e-3)

@@ -116,10 +116,18 @@ def check_result(scene: Scene, result) -> None:
     # the double-precision floor of the chain (chain.residual_floor), and then the result says so
     w, T = result.state
     P = chain.parameters(scene, chain.scales_for(scene))
-    res = chain.residual_norm(w, T, P)
+    # relative to the answer's own force and heat flow (where no heat can flow: uniform temperatures)
+    c = chain.contact_state(w, T, P)
+    rF, rQ = chain.residual(w, T, P, c=c)
+    F_s = np.max(c["F"])
+    no_heat = scene.dT == 0 or scene.h_cold == 0 or scene.h_hot == 0
+    Q_s = np.max(c["G"]) * np.max(T) if no_heat else np.max(np.abs(c["Q"]))
+    res = max(np.max(np.abs(rF)) / F_s, np.max(np.abs(rQ)) / Q_s)
     assert math.isclose(res, result.residual, rel_tol=1e-6, abs_tol=1e-300)
-    if res > tol:
-        assert res <= chain.residual_floor(w, T, P), f"residual {res:.3g} above tol {tol:.3g} and the floor"
+    spread = max(np.ptp(c["F"]) / F_s, np.ptp(c["Q"]) / Q_s)
+    if max(res, spread) > tol:
+        floor = chain.residual_floor(w, T, P, F_s=F_s, Q_s=Q_s)
+        assert max(res, spread) <= min(floor, 1e-6), f"residual {res:.3g} above tol {tol:.3g} and the floor"
         assert any("floor" in w_ for w_ in d["warnings"]), "a residual above tol is not reported"
     assert np.all(np.asarray(d["contacts"]["overlap"]) > 0), "an open contact was reported as an equilibrium"
     assert d["force"] > 0
@@ -127,7 +135,7 @@ def check_result(scene: Scene, result) -> None:
     slack = 1e-8 * max(hi - lo, 1.0)
     assert np.all(np.asarray(d["particles"]["T"]) >= lo - slack) and np.all(np.asarray(d["particles"]["T"]) <= hi + slack)
     # heat runs from hot to cold, up to the residual: each particle's imbalance is at most res * Q_s
-    noise = scene.n * max(tol, res) * P["Q_s"]
+    noise = scene.n * max(tol, res) * Q_s
     assert d["heat"] * np.sign(scene.dT) >= -noise, "heat flows from cold to hot"
 
 

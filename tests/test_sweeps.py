@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import thermoopt
-from thermoopt import batch, chain, methods, sweeps
+from thermoopt import batch, chain, sweeps, verify
 from thermoopt.errors import InvalidScene
 from thermoopt.sweeps import SweepFileError, sweep
 
@@ -188,10 +188,12 @@ def test_batched_check_agrees_with_the_single_scene_check():
     TT = np.stack([s[1] for s in states], axis=1)
     Pb = {k: (np.full(4, v) if k in chain.SCALARS and np.ndim(v) == 0 and math.isfinite(v) else
               (np.asarray(v)[:, None] if k in chain.ARRAYS else v)) for k, v in P1.items()}
-    ok, res, _ = batch.check(W, TT, Pb, 1e-10)
+    vb = verify.check(W, TT, Pb, 1e-10)
+    ok, res = vb.ok, vb.residual
     for j, (wj, Tj) in enumerate(states):
-        ok1, res1, _ = methods.check(wj, Tj, P1, 1e-10)
-        assert ok[j] == ok1 and math.isclose(res[j], res1, rel_tol=1e-12)
+        v1 = verify.check(wj, Tj, P1, 1e-10)
+        assert ok[j] == v1.ok and math.isclose(res[j], v1.residual, rel_tol=1e-12)
+        assert vb.at(j).status == v1.status and vb.at(j).reason == v1.reason
     assert list(ok) == [True, False, False, False]
 
 

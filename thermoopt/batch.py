@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import chain, laws
+from .verify import check
 
 #: Fixed-point sweeps before a scene is handed to Newton.
 FIXED_POINT_ITERS = 40
@@ -231,31 +232,6 @@ def fixed_point(P: dict, T0: np.ndarray, max_iter: int = FIXED_POINT_ITERS):
 
 
 # ---------------------------------------------------------------- verification
-def check(w: np.ndarray, T: np.ndarray, P: dict, tol) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Batched ``methods.check``: (ok, residual, contact state) per scene.
-
-    ``ok`` is True only where the state is finite, every overlap is positive
-    (never the open-chain false root) and the max scaled per-particle
-    residual is at most ``tol`` or at the double-precision floor of the state
-    (``chain.residual_floor``); ``residual`` is that max (inf if not finite).
-    """
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        c = chain.contact_state(w, T, P)
-        rF, rQ = chain.residual(w, T, P, c=c)
-        res = np.maximum(np.max(np.abs(rF), axis=0) / P["F_s"], np.max(np.abs(rQ), axis=0) / P["Q_s"])
-    finite = np.all(np.isfinite(w), axis=0) & np.all(np.isfinite(T), axis=0) & np.isfinite(res)
-    res = np.where(finite, res, math.inf)
-    closed = np.all(c["gamma"] > 0, axis=0)
-    ok = finite & closed & (res <= tol)
-    above = np.flatnonzero(finite & closed & ~ok)
-    if len(above):
-        # as methods.check: a residual at the double-precision floor of its state is as good as it gets
-        with np.errstate(all="ignore"):
-            floor = np.broadcast_to(chain.residual_floor(w, T, P, c), res.shape)
-        ok[above] = res[above] <= floor[above]
-    return ok, res, c
-
-
 def quantities(w: np.ndarray, T: np.ndarray, P: dict, c: dict | None = None) -> dict:
     """force (N), heat (W), stress (Pa), k_eff (W/(m K)) per scene, as ``chain.chain_quantities``."""
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -346,7 +322,7 @@ def newton(sys, z0: np.ndarray, P: dict, tol: float, threads: int = 1, max_iter:
         z[:, active] = z_new
         it[active] = k
         Pa = take(P, active)
-        good, _, _ = check(*split(z_new, Pa), Pa, tol)
+        good = check(*split(z_new, Pa), Pa, tol).ok
         ok[active[good]] = True
         finite = np.all(np.isfinite(z_new), axis=0)
         active = active[~good & finite]
@@ -358,8 +334,9 @@ def newton(sys, z0: np.ndarray, P: dict, tol: float, threads: int = 1, max_iter:
 @dataclass
 class Solution:
     """Verified states of a batch, per scene: ``ok``, and where ok, ``w`` (m), ``T`` (K), ``iterations``,
-    ``residual`` (max scaled per-particle residual) and ``quantities`` (force, heat, stress, k_eff);
-    ``tier``: 1 fixed point, 2 Newton, 0 not solved (left to the caller's per-scene fallback)."""
+    ``residual`` (max per-particle residual relative to the scene's own F and Q) and ``quantities`` (force, heat, stress, k_eff);
+    ``tier``: 1 fixed point, 2 Newton, 0 not solved (left to the caller's per-scene fallback);
+    ``status``: the verifier's ``verify.Status`` code per scene."""
 
     ok: np.ndarray
     w: np.ndarray
@@ -368,6 +345,7 @@ class Solution:
     residual: np.ndarray
     quantities: dict
     tier: np.ndarray
+    status: np.ndarray
 
 
 def _settle(P, T0):
@@ -419,7 +397,7 @@ def solve(P: dict, tol: float, seed: np.ndarray | None = None, sys=None, threads
     w[:, s], T[:, s], it[s] = _settle(Ps, linear_profile(Ps))
     ok_seed = np.zeros(B, dtype=bool)
     if len(s):
-        ok_seed[s] = check(w[:, s], T[:, s], Ps, tol)[0]
+        ok_seed[s] = check(w[:, s], T[:, s], Ps, tol).ok
     rest = np.flatnonzero(~cold)
     if len(rest):
         Pr = take(P, rest)
@@ -435,7 +413,8 @@ def solve(P: dict, tol: float, seed: np.ndarray | None = None, sys=None, threads
                              (T0[:, use] - Pr["t_cold"][use]) / np.where(dr != 0, dr, 1.0))
             T0[:, use] = Pr["t_cold"][use] + dr * theta
         w[:, rest], T[:, rest], it[rest] = _settle(Pr, T0)
-    ok, res, c = check(w, T, P, tol)
+    verdict = check(w, T, P, tol)
+    ok = verdict.ok
     tier = np.where(ok, 1, 0)
     if sys is not None and not ok.all():
         idx = np.flatnonzero(~ok)
@@ -453,6 +432,8 @@ def solve(P: dict, tol: float, seed: np.ndarray | None = None, sys=None, threads
             wn, Tn = split(z, Pt)
             good = idx[try_[ok_n]]
             w[:, good], T[:, good], it[good], tier[good] = wn[:, ok_n], Tn[:, ok_n], it_n[ok_n], 2
-            ok, res, c = check(w, T, P, tol)  # every reported state passes the full check as it stands
-    q = quantities(w, T, P, c=c)
-    return Solution(ok=ok, w=w, T=T, iterations=it, residual=res, quantities=q, tier=np.where(ok, tier, 0))
+            verdict = check(w, T, P, tol)  # every reported state passes the full check as it stands
+            ok = verdict.ok
+    q = quantities(w, T, P, c=verdict.contacts)
+    return Solution(ok=ok, w=w, T=T, iterations=it, residual=verdict.residual, quantities=q,
+                    tier=np.where(ok, tier, 0), status=verdict.status)

@@ -229,8 +229,11 @@ def scaled_residual(z, P):
     return out
 
 
-def residual_floor(w, T, P, c=None) -> float:
+def residual_floor(w, T, P, c=None, F_s=None, Q_s=None) -> float:
     """The scaled residual that double-precision rounding alone can produce at this state.
+
+    Scaled by ``F_s`` (N) and ``Q_s`` (W), by default P's scales (the verifier
+    passes the state's own force and heat flow).
 
     Each contact's overlap is a sum of terms of size |w|, |thermal growth| and
     strain * R, and its heat flow a difference of temperatures of size |T|;
@@ -247,7 +250,8 @@ def residual_floor(w, T, P, c=None) -> float:
     temps = _cat(T, P["t_hot"]) + _cat(P["t_cold"], T)
     fQ = c["G"] * eps * 4 * temps + 4 * eps * np.abs(c["Q"])
     # axis 0: a batch of states (particles on axis 0, scenes on axis 1) gets one floor per scene
-    out = 8 * np.maximum(np.max(fF[:-1] + fF[1:], axis=0) / P["F_s"], np.max(fQ[:-1] + fQ[1:], axis=0) / P["Q_s"])
+    F_s, Q_s = (P["F_s"] if F_s is None else F_s), (P["Q_s"] if Q_s is None else Q_s)
+    out = 8 * np.maximum(np.max(fF[:-1] + fF[1:], axis=0) / F_s, np.max(fQ[:-1] + fQ[1:], axis=0) / Q_s)
     return float(out) if np.ndim(out) == 0 else out
 
 

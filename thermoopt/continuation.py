@@ -20,7 +20,7 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
     """Move parameter ``name`` of ``P_target`` from ``start`` to its target value, starting from state ``z``.
 
     ``corrector(z0, P) -> (z, iterations)`` solves at fixed parameters;
-    ``accept(z, P) -> (ok, residual, reason)`` verifies. Returns (z, path,
+    ``accept(z, P) -> Verdict`` verifies (``verify.check``). Returns (z, path,
     iterations). Raises ConvergenceError when the step falls below
     ``min_step`` (a fraction of the whole path).
     """
@@ -59,7 +59,8 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
         try:
             z_new, it = corrector(z_pred, P1)
             total_iter += it
-            ok, res, why = accept(z_new, P1)
+            verdict = accept(z_new, P1)
+            ok, why = verdict.ok, verdict.reason
         except ConvergenceError as exc:
             ok, why = False, str(exc)
             it = 99

@@ -25,9 +25,10 @@ import casadi as ca
 import numpy as np
 
 from . import chain, continuation, reduced
-from .errors import ContactLost, ConvergenceError, NoEquilibrium
+from .errors import ConvergenceError, NoEquilibrium
 from .result import ContinuationPath
 from .system import structure, system
+from .verify import Status, Verdict, check
 
 
 @dataclass
@@ -39,57 +40,7 @@ class Attempt:
     method: str
     path: ContinuationPath | None = None
     notes: list = field(default_factory=list)
-    verified: tuple | None = None  # verify()'s answer for (w, T), when the method already ran it
-
-
-def check(w, T, P, tol: float):
-    """(ok, residual, reason): the verification every returned answer passes.
-
-    Every value finite, every overlap positive, and both the scaled
-    per-particle residual and the spread of the contact forces and heat
-    flows (equal at equilibrium) within ``tol`` — or, in very long chains,
-    within the double-precision floor (then ``reason`` says so). Otherwise
-    ``reason`` says why the state fails; it is empty for a plain pass.
-    """
-    return verify(w, T, P, tol)[:3]
-
-
-@np.errstate(over="ignore", invalid="ignore", divide="ignore")  # a bad state is rejected, not warned about
-def verify(w, T, P, tol: float):
-    """``check`` plus the contact state it computed (None if the state is not finite)."""
-    w, T = np.asarray(w, float), np.asarray(T, float)
-    if not (np.isfinite(w).all() and np.isfinite(T).all()):
-        return False, math.inf, "the solver returned NaN or inf", None
-    c = chain.contact_state(w, T, P)
-    F, Q = c["F"], c["Q"]
-    rF, rQ = chain.residual(w, T, P, c=c)
-    res = float(max(np.abs(rF).max() / P["F_s"], np.abs(rQ).max() / P["Q_s"]))
-    if not math.isfinite(res):
-        return False, math.inf, "the residual is not finite", c
-    open_ = np.flatnonzero(c["gamma"] <= 0)
-    if len(open_):
-        return False, res, (f"contact {contact_name(open_[0], len(w))} is open (overlap {c['gamma'][open_[0]]:.3g} m): "
-                            "the open-chain false root, not an equilibrium of the loaded chain"), c
-    # Small per-particle residuals can still add up along a long chain: the spread of the
-    # contact forces and heat flows (all equal at equilibrium) bounds the error of F and Q.
-    spread = float(max(np.ptp(F) / P["F_s"], np.ptp(Q) / P["Q_s"]))
-    worst = max(res, spread)
-    if not worst <= tol:
-        floor = chain.residual_floor(w, T, P, c)
-        what = "residual" if res >= spread else "spread of the contact forces and heat flows"
-        if worst <= floor:
-            return True, res, (f"{what} {worst:.3g} is at the double-precision floor {floor:.3g} of this "
-                               f"chain, above tol {tol:.3g}"), c
-        return False, res, f"{what} {worst:.3g} above tolerance {tol:.3g}", c
-    return True, res, "", c
-
-
-def contact_name(j: int, n: int) -> str:
-    if j == 0:
-        return "wall-1 (cold wall - particle 1)"
-    if j == n:
-        return f"{n}-wall (particle {n} - hot wall)"
-    return f"{j}-{j + 1}"
+    verified: Verdict | None = None  # verify.check's verdict on (w, T), when the method already ran it
 
 
 def start(P: dict, kind: str = "expansion") -> np.ndarray:
@@ -204,22 +155,52 @@ def corrector_for(method: str, scene, tol: float, max_iter: int):
 
 
 # ------------------------------------------------------------------ methods
+def own_scales(corrector, tol: float):
+    """``corrector`` followed, where its answer misses ``tol`` only on P's pre-solve scales, by a
+    second pass on the answer's own F and Q (near contact loss F can be 1e-7 of the estimate, so an
+    absolute tolerance in F_s units says nothing about the answer's own balance).
+
+    Returns (corrector, verdict_of): the latter gives the verdict already computed for a state.
+    """
+    last: dict = {}
+
+    def polished(z0, P):
+        z, it = corrector(z0, P)
+        v = check(*chain.split(z, P), P, tol)
+        if v.status in (Status.RESIDUAL, Status.SPREAD):
+            ratio = max(P["F_s"] / v.force_scale, P["Q_s"] / v.heat_scale)
+            if math.isfinite(ratio) and ratio > 10:
+                P_own = dict(P, F_s=v.force_scale, Q_s=v.heat_scale)
+                z2, it2 = corrector(z, P_own)
+                v2 = check(*chain.split(z2, P), P, tol)
+                if v2.ok or v2.residual < v.residual:
+                    z, v, it = z2, v2, it + it2
+        last["z"], last["v"] = z, v
+        return z, it
+
+    def verdict_of(z, P):
+        return last["v"] if last.get("z") is z else check(*chain.split(z, P), P, tol)
+
+    return polished, verdict_of
+
+
 def full(method: str, scene, P: dict, opts: dict) -> Attempt:
     """A full-system method: direct solve from the start, else continuation in dT (or strain)."""
     tol, max_iter = opts["tol"], opts["max_iter"]
     corrector, sys = corrector_for(method, scene, tol, max_iter)
-    accept = lambda z, PP: check(*chain.split(z, PP), PP, tol)
+    corrector, accept = own_scales(corrector, tol)
     guess = opts.get("guess")
     z0 = chain.join(guess[0], guess[1], P) if guess is not None else start(P, opts.get("start", "expansion"))
     try:
         z, it = corrector(z0, P)
         w, T = chain.split(z, P)
-        verdict = verify(w, T, P, tol)
+        verdict = accept(z, P)
+        why = verdict.reason
     except ConvergenceError as exc:  # the backend itself failed (e.g. a singular Jacobian)
-        it, verdict = exc.info.get("iterations", 0) or 0, (False, math.inf, str(exc), None)
-    ok, res, why = verdict[:3]
-    if ok:
+        it, verdict, why = exc.info.get("iterations", 0) or 0, None, str(exc)
+    if verdict is not None and verdict.ok:
         return Attempt(w, T, iterations=it, model="full", method=method, verified=verdict)
+    res = math.inf if verdict is None else verdict.residual
     mode = opts["continuation"]
     if mode == "none":
         raise ConvergenceError(f"{method} did not converge from the start ({why}) and continuation is off",
@@ -228,8 +209,9 @@ def full(method: str, scene, P: dict, opts: dict) -> Attempt:
     notes = [f"{method} from the start failed ({why}); continued in "
              + ("dT" if mode in ("auto", "dT") else "strain")]
     z, path, it2 = continue_from_closed_form(method, scene, P, mode, corrector, sys, accept)
-    return Attempt(*chain.split(z, P), iterations=it + it2, model="full", method=f"{method}+continuation",
-                   path=path, notes=notes)
+    w, T = chain.split(z, P)
+    return Attempt(w, T, iterations=it + it2, model="full", method=f"{method}+continuation",
+                   path=path, notes=notes, verified=accept(z, P))
 
 
 def continue_from_closed_form(method, scene, P, mode, corrector, sys, accept):
@@ -282,12 +264,11 @@ def auto(scene, P: dict, opts: dict) -> Attempt:
             pass  # not a proof that none exists: the reduced march below decides
     try:
         a = reduced_method(scene, P, opts)
-        a.verified = verify(a.w, a.T, P, opts["tol"])  # solve() reuses it: verified once
-        ok, res, why = a.verified[:3]
-        if ok:
+        a.verified = check(a.w, a.T, P, opts["tol"])  # solve() reuses it: verified once
+        if a.verified.ok:
             a.method = "auto:reduced"
             return a
-        reason = why
+        reason = a.verified.reason
     except ConvergenceError as exc:
         reason = str(exc)
     a = full("newton", scene, P, dict(opts, continuation="dT"))

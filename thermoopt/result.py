@@ -45,8 +45,10 @@ class Result:
     ``u`` (m), ``u_nd``. Per contact (wall-1, 1-2, ..., N-wall): ``overlap``
     (m), ``contact_radius`` (m), ``contact_force`` (N), ``contact_heat`` (W).
     Diagnostics: ``method``, ``model`` ('decoupled', 'reduced' or 'full'),
-    ``iterations``, ``residual`` (max scaled per-particle residual),
-    ``wall_time`` (s), ``warnings``, ``message``.
+    ``iterations``, ``residual`` (max per-particle residual relative to the
+    answer's own force and heat flow), ``status`` (the name of the
+    verifier's ``verify.Status``: CONVERGED, AT_FLOOR, or why there is no
+    answer), ``wall_time`` (s), ``warnings``, ``message``.
     """
 
     scene: Any
@@ -63,6 +65,7 @@ class Result:
     state: tuple | None = field(default=None, repr=False)  # (w, T): the verified unknowns
     params: dict | None = field(default=None, repr=False)
     error: Exception | None = field(default=None, repr=False)
+    status: str = "CONVERGED"
 
     def __getattr__(self, name):
         q = self.__dict__.get("quantities", {})
@@ -78,8 +81,10 @@ class Result:
 
     @classmethod
     def failure(cls, scene, error, method: str, wall_time: float) -> "Result":
+        from .verify import failure_status
+
         info = getattr(error, "info", {})
-        return cls(scene=scene, converged=False, method=method, model=info.get("model", ""),
+        return cls(status=failure_status(error).name, scene=scene, converged=False, method=method, model=info.get("model", ""),
                    iterations=int(info.get("iterations", 0) or 0),
                    residual=float(info.get("residual", math.nan) if info.get("residual") is not None else math.nan),
                    wall_time=wall_time, warnings=[], message=str(error), error=error)
@@ -90,7 +95,7 @@ class Result:
         q = self.quantities
         lst = lambda k: [float(v) for v in q[k]] if k in q else []
         out = {
-            "converged": self.converged, "method": self.method, "model": self.model,
+            "converged": self.converged, "status": self.status, "method": self.method, "model": self.model,
             "iterations": int(self.iterations),
             "residual": None if not math.isfinite(self.residual) else float(self.residual),
             "wall_time": float(self.wall_time),

@@ -7,6 +7,7 @@ import numpy as np
 
 from . import chain, methods
 from .errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
+from .verify import Status, check, contact_name
 from .result import Result
 from .scene import Scene, validate_solve_options
 
@@ -56,12 +57,13 @@ def solve(scene: Scene, **options) -> Result:
         opts = dict(opts, guess=_guess_state(guess, scene))
     try:
         attempt = methods.run(method, scene, P, opts)
-        verdict = attempt.verified or methods.verify(attempt.w, attempt.T, P, opts["tol"])
-        ok, res, why, c = verdict
-        if not ok:
-            info = dict(method=attempt.method, residual=res, iterations=attempt.iterations, model=attempt.model)
-            if "open" in why:
-                raise ContactLost(f"{attempt.method}: {why}", **info)
+        verdict = attempt.verified or check(attempt.w, attempt.T, P, opts["tol"])
+        why, c, res = verdict.reason, verdict.contacts, verdict.residual
+        if not verdict.ok:
+            info = dict(method=attempt.method, residual=res, iterations=attempt.iterations, model=attempt.model,
+                        status=verdict.status.name)
+            if verdict.status == Status.CONTACT_OPEN:
+                raise ContactLost(f"{attempt.method}: {why}", contact=verdict.worst, **info)
             raise ConvergenceError(f"{attempt.method} returned a state that fails verification: {why}",
                                    reason=why, **info)
     except NoEquilibrium as exc:
@@ -73,7 +75,8 @@ def solve(scene: Scene, **options) -> Result:
     q = chain.chain_quantities(attempt.w, attempt.T, P, c)
     result = Result(scene=scene, converged=True, method=attempt.method, model=attempt.model,
                     iterations=attempt.iterations, residual=res, wall_time=0.0, warnings=warnings,
-                    quantities=q, path=attempt.path, state=(attempt.w, attempt.T), params=P)
+                    quantities=q, path=attempt.path, state=(attempt.w, attempt.T), params=P,
+                    status=verdict.status.name)
     result.wall_time = time.perf_counter() - t0
     return result
 
@@ -104,6 +107,6 @@ def validity_warnings(scene, c: dict, bound: float) -> list[str]:
     if ratio[j] > bound:
         n_out = int(np.sum(ratio > bound))
         return [f"outside the model's validity range: a/R up to {ratio[j]:.3g} (contact "
-                f"{methods.contact_name(j, scene.n)}; {n_out} of {len(ratio)} contacts above the bound "
+                f"{contact_name(j, scene.n)}; {n_out} of {len(ratio)} contacts above the bound "
                 f"{bound:g}, set by solve.validity); small strain and low Biot number (2a/(pi R) << 1) are assumed"]
     return []

@@ -12,7 +12,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .. import methods
+from .. import verify
 from ..errors import ConvergenceError, InvalidData, InvalidScene, NoEquilibrium
 from ..scene import Scene
 from .data import as_measurements
@@ -131,7 +131,8 @@ def _engine_result(scene: Scene, pt: _Point):
         return solve(scene), ""
     except NoEquilibrium as exc:
         P = scene_parameters(scene)  # the mapping solve() just used
-        ok, res, why = methods.check(pt.w, pt.T, P, scene.solve_options["tol"])
+        v = verify.check(pt.w, pt.T, P, scene.solve_options["tol"])
+        ok, res, why = v.ok, v.residual, v.reason
         if not ok:
             raise ConvergenceError(f"the fitted state does not verify for the fitted scene ({why}) and the engine "
                                    f"finds no equilibrium there: {exc}", reason="fitted state") from None

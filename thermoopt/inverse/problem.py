@@ -16,7 +16,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .. import chain, methods, reduced, system as casadi_system
+from .. import chain, reduced, system as casadi_system, verify
 from ..errors import ConvergenceError, NoEquilibrium
 from ..scene import Scene
 from .data import Measurements
@@ -157,10 +157,7 @@ class _Problem:
             if lam < 1 / 64:
                 break  # no decrease: round-off floor or a bad prediction; the check decides
             z, r, J, gamma, norm = zt, rt, Jt, gt, nt
-        # the engine's acceptance test: residual within tol, every contact closed; above tol the
-        # engine's own check decides (it knows the double-precision floor of long chains)
-        ok = np.all(np.isfinite(r)) and (norm <= self.tol and bool(np.all(gamma > 0))
-                                         or norm > self.tol and methods.check(*chain.split(z, P), P, self.tol)[0])
+        ok = verify.check(*chain.split(z, P), P, self.tol).ok  # the engine's one acceptance test
         return (*chain.split(z, P), J) if ok else None
 
     def _reduced(self, P, T0, polish: bool = True, quiet: bool = False):
@@ -176,8 +173,9 @@ class _Problem:
                 last = exc
                 continue
             w = reduced.state_from_force(F, T, P)
-            ok, res, why = methods.check(w, T, P, self.tol)
-            if ok:
+            v = verify.check(w, T, P, self.tol)
+            res, why = v.residual, v.reason
+            if v.ok:
                 return w, T
             state = self._newton(P, w, T) if polish else None
             if state is not None:

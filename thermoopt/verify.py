@@ -1,0 +1,190 @@
+"""The one verifier: every state any method returns is judged here, for one scene or a batch.
+
+A state (w, T) is an equilibrium only if every value is finite, every
+contact is closed, and the per-particle force and heat residuals and the
+spread of the contact forces and heat flows (all equal at equilibrium) are
+small *relative to the state's own* largest contact force and heat flow.
+A scale estimated before the solve would let a state carrying a millionth
+of the expected force pass with forces that differ by 100 %.
+
+Where double-precision rounding of the state alone produces more than
+``tol`` (long chains, walls that dominate the heat path), the state is
+accepted at that floor (``Status.AT_FLOOR``) only while the floor itself is
+at most ``FLOOR_LIMIT`` of F and Q: beyond that no state of this scene is
+resolved well enough to be reported (``Status.IMPRECISE``).
+
+Arrays may carry a trailing scene axis (w, T of shape (N, B), parameters
+as in ``batch.py``); every field of the verdict then has shape (B,).
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import chain
+
+#: The largest residual or spread, relative to the state's own F and Q, ever
+#: accepted at the double-precision floor.
+FLOOR_LIMIT = 1e-6
+
+
+class Status(enum.IntEnum):
+    """What the verifier found; CONVERGED and AT_FLOOR are accepted, everything else is not."""
+
+    CONVERGED = 0       #: residual and spread within tol
+    AT_FLOOR = 1        #: above tol, within the double-precision floor of the state (<= FLOOR_LIMIT)
+    NOT_FINITE = 2      #: NaN or inf in the state or its residual
+    CONTACT_OPEN = 3    #: some overlap <= 0: the open-chain false root, or no load path
+    RESIDUAL = 4        #: per-particle residual above tol and the floor
+    SPREAD = 5          #: contact forces or heat flows differ by more than tol and the floor
+    IMPRECISE = 6       #: within the floor, but the floor exceeds FLOOR_LIMIT of F or Q
+    NO_EQUILIBRIUM = 7  #: not a state's verdict: the existence test proves the scene has none
+    FAILED = 8          #: not a state's verdict: the method stopped without a state to judge
+
+
+def failure_status(error: Exception) -> Status:
+    """The status of a Result that records ``error``: the verdict's where there was one."""
+    from .errors import ContactLost
+
+    s = getattr(error, "info", {}).get("status")
+    if s is not None:
+        return Status[s] if isinstance(s, str) else Status(s)
+    return Status.NO_EQUILIBRIUM if isinstance(error, ContactLost) else Status.FAILED
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The verifier's judgement of one state (scalars) or of a batch (arrays of shape (B,)).
+
+    ``residual``: max per-particle force residual over max |F| and heat
+    residual over the heat scale (max |Q|; where no heat flows, max G times
+    max |T|), dimensionless. ``spread``: (max - min) of contact forces and
+    heat flows on the same scales. ``floor``: the residual double-precision
+    rounding alone can produce at this state on the same scales (NaN where
+    it was not needed). ``worst``: the particle (0-based) with the largest
+    scaled residual, or for CONTACT_OPEN the open contact (0 = cold wall).
+    ``force_scale`` (N), ``heat_scale`` (W): the state's own scales.
+    ``contacts``: the contact state computed (``chain.contact_state``).
+    """
+
+    status: Status | np.ndarray
+    residual: float | np.ndarray
+    spread: float | np.ndarray
+    floor: float | np.ndarray
+    worst: int | np.ndarray
+    force_scale: float | np.ndarray
+    heat_scale: float | np.ndarray
+    tol: float
+    contacts: dict | None
+    overlap: float | np.ndarray  # the smallest overlap (m)
+
+    @property
+    def ok(self):
+        """True (per scene) where the state is accepted."""
+        return np.asarray(self.status) <= Status.AT_FLOOR if np.ndim(self.status) else self.status <= Status.AT_FLOOR
+
+    @property
+    def batched(self) -> bool:
+        return np.ndim(self.status) > 0
+
+    def at(self, i: int) -> "Verdict":
+        """The verdict of scene ``i`` of a batch (contacts sliced too)."""
+        pick = lambda v: v[i] if np.ndim(v) else v
+        col = lambda v: v if np.ndim(v) < 2 else v[:, i if v.shape[1] > 1 else 0]  # (N+1, 1): shared by all
+        c = None if self.contacts is None else {k: col(v) for k, v in self.contacts.items()}
+        return Verdict(status=Status(int(self.status[i])), residual=float(self.residual[i]),
+                       spread=float(self.spread[i]), floor=float(self.floor[i]), worst=int(self.worst[i]),
+                       force_scale=float(self.force_scale[i]), heat_scale=float(pick(self.heat_scale)),
+                       tol=self.tol, contacts=c, overlap=float(self.overlap[i]))
+
+    @property
+    def reason(self) -> str:
+        """One line: why the state fails, or at which floor it was accepted; empty for a plain pass."""
+        if self.batched:
+            raise ValueError("a batch verdict has one reason per scene: use verdict.at(i).reason")
+        s, tol = self.status, self.tol
+        worst = max(self.residual, self.spread)
+        what = "residual" if self.residual >= self.spread else "spread of the contact forces and heat flows"
+        own = "of the answer's own force and heat flow"
+        if s == Status.CONVERGED:
+            return ""
+        if s == Status.NOT_FINITE:
+            return "the solver returned NaN or inf" if self.contacts is None else "the residual is not finite"
+        if s == Status.CONTACT_OPEN:
+            n = len(self.contacts["gamma"]) - 1 if self.contacts is not None else 0
+            return (f"contact {contact_name(self.worst, n)} is open (overlap {self.overlap:.3g} m): "
+                    "the open-chain false root, not an equilibrium of the loaded chain")
+        if s == Status.AT_FLOOR:
+            return (f"{what} {worst:.3g} {own} is at the double-precision floor {self.floor:.3g} of this "
+                    f"state, above tol {tol:.3g}")
+        if s == Status.IMPRECISE:
+            return (f"{what} {worst:.3g} {own} is at the double-precision floor {self.floor:.3g} of this "
+                    f"state, above the limit {FLOOR_LIMIT:g}: double precision does not resolve this scene")
+        return f"{what} {worst:.3g} {own} above tolerance {tol:.3g} (particle {self.worst + 1})"
+
+
+def contact_name(j: int, n: int) -> str:
+    """Contact j (0 = cold wall - particle 1, n = particle n - hot wall) in words."""
+    if j == 0:
+        return "wall-1 (cold wall - particle 1)"
+    if j == n:
+        return f"{n}-wall (particle {n} - hot wall)"
+    return f"{j}-{j + 1}"
+
+
+def heat_scale(c: dict, T, P: dict):
+    """The heat flow (W) relative to which heat residuals are judged: the state's max |Q|.
+
+    Where no heat can flow (dT = 0 or an insulated wall) Q is legitimately
+    0; there the heat balance says the temperatures are uniform, judged
+    relative to the largest conductance times the absolute temperature.
+    """
+    Q_max = np.max(np.abs(c["Q"]), axis=0)
+    no_heat = (np.asarray(P["t_hot"]) == np.asarray(P["t_cold"])) | (np.asarray(P["h_cold"]) == 0) \
+        | (np.asarray(P["h_hot"]) == 0)
+    uniform = np.max(c["G"], axis=0) * np.max(np.abs(T), axis=0)
+    return np.where(no_heat, uniform, Q_max)
+
+
+@np.errstate(over="ignore", invalid="ignore", divide="ignore")  # a bad state is judged, not warned about
+def check(w, T, P: dict, tol: float) -> Verdict:
+    """Judge the state (w (m), T (K)) of parameters ``P`` at tolerance ``tol`` (relative)."""
+    w, T = np.asarray(w, dtype=float), np.asarray(T, dtype=float)
+    finite = np.all(np.isfinite(w), axis=0) & np.all(np.isfinite(T), axis=0)
+    if w.ndim == 1 and not finite:
+        nan = math.nan
+        return Verdict(Status.NOT_FINITE, math.inf, nan, nan, 0, nan, nan, tol, None, nan)
+    c = chain.contact_state(w, T, P)
+    F, Q, gamma = c["F"], c["Q"], c["gamma"]
+    rF, rQ = chain.residual(w, T, P, c=c)
+    F_s = np.max(np.abs(F), axis=0)
+    Q_s = heat_scale(c, T, P)
+    eF, eQ = np.abs(rF) / F_s, np.abs(rQ) / Q_s
+    per = np.maximum(eF, eQ)
+    res = np.max(per, axis=0)
+    spread = np.maximum(np.ptp(F, axis=0) / F_s, np.ptp(Q, axis=0) / Q_s)
+    worst_p = np.argmax(np.where(np.isfinite(per), per, np.inf), axis=0)
+    j_open = np.argmin(gamma, axis=0)
+    g_min = np.min(gamma, axis=0)
+    finite = finite & np.isfinite(res) & np.isfinite(spread)
+    closed = g_min > 0
+    big = np.maximum(res, spread)
+    passed = finite & closed & (big <= tol)
+    floor = np.full(np.shape(res), math.nan)
+    above = finite & closed & ~passed
+    if np.any(above):
+        floor = np.where(above, chain.residual_floor(w, T, P, c, F_s=F_s, Q_s=Q_s), math.nan)
+    at_floor = above & (big <= floor)
+    status = np.select(
+        [~finite, ~closed, passed, at_floor & (big <= FLOOR_LIMIT), at_floor, res >= spread],
+        [Status.NOT_FINITE, Status.CONTACT_OPEN, Status.CONVERGED, Status.AT_FLOOR, Status.IMPRECISE,
+         Status.RESIDUAL], Status.SPREAD)
+    worst = np.where(closed, worst_p, j_open)
+    res = np.where(finite, res, math.inf)
+    if np.ndim(status) == 0:
+        return Verdict(Status(int(status)), float(res), float(spread), float(floor), int(worst), float(F_s),
+                       float(Q_s), tol, c, float(g_min))
+    return Verdict(status, res, spread, floor, worst, F_s, Q_s, tol, c, g_min)
