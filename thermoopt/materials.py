@@ -30,10 +30,15 @@ class Material:
 
 
 #: Allowed range of each constant, as (test, text) for error messages.
+#: The largest conductivity (W/(m K)) a scene may give.
+MAX_K = 1e5
+
 RANGES = {
     "E": (lambda v: v > 0, "E > 0 (Pa)"),
     "nu": (lambda v: -1 < v < 0.5, "-1 < nu < 0.5"),
-    "k": (lambda v: v > 0, "k > 0 (W/(m K))"),
+    # above ~1e5 (fifty times diamond's) the pair conductances dwarf the walls' so far that the
+    # temperature steps between spheres fall below the rounding of T: no state is resolved
+    "k": (lambda v: 0 < v <= MAX_K, f"0 < k <= {MAX_K:g} (W/(m K))"),
     "alpha": (lambda v: True, "a finite alpha (1/K)"),
 }
 

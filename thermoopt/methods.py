@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from . import chain, continuation, reduced
-from .errors import ConvergenceError, NoEquilibrium
+from .errors import ContactLost, ConvergenceError, NoEquilibrium
 from .result import ContinuationPath
 from .system import structure, system
 from .verify import Status, Verdict, check
@@ -227,10 +227,18 @@ def continue_from_closed_form(method, scene, P, mode, corrector, sys, accept):
 
 
 def _dT_path(P, corrector, sys, accept):
-    P0 = dict(P, t_hot=P["t_cold"])
-    F, Q, T = reduced.decoupled(P0)
-    z0 = chain.join(reduced.state_from_force(F, T, P0), T, P0)
-    return continuation.follow(sys, corrector, accept, P, "t_hot", P["t_cold"], z0)
+    """From the closed form at dT = 0, at the cold wall's temperature or, where the chain is loose
+    there (cooled below t_ref), at the hot wall's; then the other wall moves to its target."""
+    for fixed, moving in (("t_cold", "t_hot"), ("t_hot", "t_cold")):
+        P0 = dict(P, **{moving: P[fixed]})
+        try:
+            F, Q, T = reduced.decoupled(P0)
+        except ContactLost:
+            continue
+        z0 = chain.join(reduced.state_from_force(F, T, P0), T, P0)
+        return continuation.follow(sys, corrector, accept, P, moving, P[fixed], z0)
+    raise ConvergenceError("continuation in dT has no closed start: the isothermal chain is loose at both "
+                           "wall temperatures", reason="no closed start", model="full")
 
 
 def reduced_method(scene, P: dict, opts: dict) -> Attempt:

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from . import laws
+from . import existence, laws
 from .chain import conductances, effective_radii, material_constants, thermal_growth
 from .errors import ContactLost, ConvergenceError
 
@@ -110,12 +110,9 @@ def state_from_force(F: float, T: np.ndarray, P: dict, C: Constants | None = Non
     return w1 + np.concatenate(([0.0], np.cumsum(steps)))
 
 
-def _lost(P: dict, C: Constants, T: np.ndarray, how: str) -> ContactLost:
-    short = -C.need(T) / C.L0
-    return ContactLost(
-        f"no equilibrium: {how} (mean {np.mean(T):.6g} K, t_ref {P['t_ref']:.6g} K), thermal contraction "
-        f"frees the chain from the walls; the strain {P['strain']:.6g} falls short by {short:.3g} "
-        f"(contact needs strain > {P['strain'] + short:.6g})", shortfall=short, contact=None)
+def _lost(P: dict, C: Constants, T: np.ndarray) -> ContactLost:
+    """ContactLost where the chain at temperatures T (independent of F) cannot span the gap."""
+    return existence.lost(P, P["strain"] - C.need(T) / C.L0, T)
 
 
 def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) -> float:
@@ -127,7 +124,7 @@ def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) ->
     c = laws.overlap_from_force(1.0, C.E_star, C.radii(T))
     need = C.need(T)
     if not need > 0:
-        raise _lost(P, C, T, "at the chain's temperatures")
+        raise _lost(P, C, T)
     return float((need / (c[0] / 2 + c[1:-1].sum() + c[-1] / 2)) ** 1.5)
 
 
@@ -291,10 +288,14 @@ def _bracketed(P: dict, C: Constants, tol: float):
             g = math.nan
         values.append(g)
     rising = [i for i in range(len(grid) - 1) if values[i] < 0 < values[i + 1]]
-    if not rising:
-        raise ConvergenceError("no bracket of the geometric end condition", method="reduced", reason="bracket")
-    i = rising[-1]
-    a, b, ga, gb = grid[i], grid[i + 1], values[i], values[i + 1]
+    if rising:
+        i = rising[-1]
+        a, b, ga, gb = grid[i], grid[i + 1], values[i], values[i + 1]
+    else:  # near a fold the dip of s(F) below the strain can be narrower than the grid
+        a, b = (v - math.log(P["F_s"]) for v in _rising_bracket(P))
+        ga, gb = (_geometry_at(P["F_s"] * math.exp(v), P, T, C)[0] for v in (a, b))
+        if not ga < 0 < gb:
+            raise ConvergenceError("no bracket of the geometric end condition", method="reduced", reason="bracket")
     side, count = 0, 0
     while b - a > 1e-15 * max(1.0, abs(b)) and count < 200:
         m = (a * gb - b * ga) / (gb - ga)
@@ -328,8 +329,7 @@ def _bracket_force(P: dict, C: Constants) -> float:
     need_max = P["strain"] * C.L0 + 2 * float(np.sum(np.maximum(growth * (t_lo - P["t_ref"]),
                                                                  growth * (t_hi - P["t_ref"]))))
     if not need_max > 0:
-        Q, T = heat_at_force(P["F_s"] * 1e-12, P, T, C)
-        raise _lost(P, C, T, "at any temperatures between the walls, e.g. those with vanishing force")
+        return _beyond_scan(P)
     T_big = np.where(growth >= 0, t_hi, t_lo)  # each sphere at its largest: the smallest overlap per force
     c_min = laws.overlap_from_force(1.0, C.E_star, C.radii(T_big))
     F_max = (need_max / (c_min[0] / 2 + c_min[1:-1].sum() + c_min[-1] / 2)) ** 1.5
@@ -348,8 +348,33 @@ def _bracket_force(P: dict, C: Constants) -> float:
             closed_below = True  # the gap is wider than the overlaps at this force
         elif closed_below:
             return F
-    raise _lost(P, C, first if first is not None else linear_profile(P), "with vanishing force, at the "
-                "temperatures the chain then settles at")
+    return _beyond_scan(P)
+
+
+def _rising_bracket(P: dict) -> tuple[float, float]:
+    """(log F_lo, log F_hi) around the stable equilibrium force: the fold's force (existence.threshold),
+    where s(F) < strain, and a force above which s(F) > strain. ContactLost below the fold."""
+    eps_min, F_min, T = existence.threshold(P)
+    if not P["strain"] > eps_min:
+        raise existence.lost(P, float(eps_min), T)
+    return math.log(float(F_min)), math.log(float(existence.force_bound(P, P["strain"])))
+
+
+def _beyond_scan(P: dict) -> float:
+    """Where the upward scan finds no closing force: the fold decides. A force (N) on the rising branch
+    at which the chain closes (s(F) >= strain), by bisection in log F; ContactLost below the fold."""
+    lo, hi = _rising_bracket(P)
+    T = linear_profile(P)
+    for _ in range(100):
+        if hi - lo <= 1e-13 * max(1.0, abs(hi)):
+            break
+        mid = 0.5 * (lo + hi)
+        s, T = existence.strain_at_force(math.exp(mid), P, T)
+        if s < P["strain"]:
+            lo = mid
+        else:
+            hi = mid
+    return math.exp(hi)
 
 
 def require_equilibrium(P: dict) -> None:
