@@ -42,7 +42,7 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
         path.heat.append(float(q["heat"]))
         path.states.append(np.array(z_))
 
-    lam, step, total_iter = 0.0, first_step, 0
+    lam, step, total_iter, verdict = 0.0, first_step, 0, None
     record(0.0, z)
     for _ in range(max_steps):
         if lam >= 1.0:
@@ -62,7 +62,7 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
             verdict = accept(z_new, P1)
             ok, why = verdict.ok, verdict.reason
         except ConvergenceError as exc:
-            ok, why = False, str(exc)
+            ok, why, verdict = False, str(exc), None
             it = 99
         if ok:
             lam += step
@@ -76,6 +76,7 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
                 raise ConvergenceError(
                     f"continuation in {path.key} stalled at {P0[name]:.6g} (target {target:.6g}): "
                     f"the step fell below {min_step:g} of the path; last failure: {why}",
-                    reason="continuation step floor", iterations=total_iter, path=path)
+                    reason="continuation step floor", iterations=total_iter, path=path,
+                    status=None if verdict is None else verdict.status.name)
     raise ConvergenceError(f"continuation in {path.key} took more than {max_steps} steps",
                            reason="continuation step limit", iterations=total_iter, path=path)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import chain, continuation, reduced
+from . import chain, continuation, existence, reduced
 from .errors import ContactLost, ConvergenceError, NoEquilibrium
 from .result import ContinuationPath
 from .system import structure, system
@@ -62,7 +62,7 @@ def start(P: dict, kind: str = "expansion") -> np.ndarray:
         # the linear profile leaves the chain loose (near contact loss, or alpha < 0):
         # scan the force up from zero for one at which the chain closes (ContactLost if none)
         F = reduced._bracket_force(P, C)
-        _, T = reduced.heat_at_force(F, P, T, C)
+        T, _ = existence.heat_at_force(F, P, T)  # the series fixed point: robust at any force
     return chain.join(reduced.state_from_force(F, T, P, C), T, P)
 
 

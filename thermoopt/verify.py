@@ -27,8 +27,12 @@ import numpy as np
 from . import chain
 
 #: The largest residual or spread, relative to the state's own F and Q, ever
-#: accepted at the double-precision floor.
-FLOOR_LIMIT = 1e-6
+#: accepted at the double-precision floor: a reported F or Q is then right to
+#: about this (and the result says so). Reached where walls dominate the heat
+#: path (a nearly isothermal chain whose pair heat flows are differences of
+#: temperatures equal to ~1e-9 K) and near contact loss; a 1e-10 K wall
+#: difference, a percent off, is refused.
+FLOOR_LIMIT = 1e-4
 
 
 class Status(enum.IntEnum):
