@@ -3,6 +3,7 @@
     python benchmarks/bench_sweep.py            # N = 10 SS304, strain x dT grid of 317 x 317 = 100,489 points
     python benchmarks/bench_sweep.py --big      # also a 1000 x 1000 = 1,000,000-point sweep: time and peak memory
     python benchmarks/bench_sweep.py --threads 1 --workers 2   # other ways to run the same sweep
+    python benchmarks/bench_sweep.py --stability   # also the rate with and without no-equilibrium points
 
 Every sweep runs as ``python -m thermoopt sweep SCENE.toml --out results.csv``
 in a fresh process, so the time includes reading the scene, solving,
@@ -12,6 +13,12 @@ is the child's maximum resident set size: a streaming sweep's is the same
 for 1e5 and 1e6 points. The single-loop rate is ``thermoopt.solve`` called
 once per point of the same grid. The machine is shared: the CPU time of the
 sweep process is reported beside the wall time.
+
+``--stability`` runs the same grid a second time with t_ref = 1300 K (a
+stability map: the chain is cooled below its reference temperature, and a
+part of the grid has no equilibrium at all) and prints both rates: points
+without equilibrium are decided by the batched existence test, so they cost
+about what solved points do.
 """
 from __future__ import annotations
 
@@ -35,6 +42,7 @@ material = "SS304"
 strain = 0.025
 t_cold = 300.0
 t_hot = 600.0
+t_ref = {t_ref}
 h_wall = 1.0e7
 [sweep]
 "load.strain" = {{ start = 0.005, stop = 0.1, num = {n1} }}
@@ -42,10 +50,10 @@ h_wall = 1.0e7
 """
 
 
-def run_sweep(folder: Path, n1: int, n2: int, extra: list[str]) -> dict:
-    """One CLI sweep in a child process: wall time, CPU time, peak RSS, rows written."""
+def run_sweep(folder: Path, n1: int, n2: int, extra: list[str], t_ref: float = 300.0) -> dict:
+    """One CLI sweep in a child process: wall time, CPU time, peak RSS, rows written, rows converged."""
     scene = folder / f"grid_{n1}x{n2}.toml"
-    scene.write_text(SCENE.format(n1=n1, n2=n2))
+    scene.write_text(SCENE.format(n1=n1, n2=n2, t_ref=t_ref))
     out = folder / f"grid_{n1}x{n2}.csv"
     for p in (out, Path(str(out) + ".partial"), Path(str(out) + ".sweep.json")):
         if p.exists():
@@ -62,9 +70,13 @@ def run_sweep(folder: Path, n1: int, n2: int, extra: list[str]) -> dict:
     with open(out, "rb") as fh:
         rows = sum(block.count(b"\n") for block in iter(lambda: fh.read(1 << 22), b"")) - 1
     size = out.stat().st_size
+    with open(out) as fh:
+        header = fh.readline().rstrip("\n").split(",")
+        col = header.index("converged")
+        converged = sum(line.split(",")[col] == "true" for line in fh)
     out.unlink()
     return {"points": n1 * n2, "rows": rows, "wall": wall, "cpu": usage.ru_utime + usage.ru_stime,
-            "rss_mb": usage.ru_maxrss / 1024, "summary": stdout.strip(), "bytes": size}
+            "rss_mb": usage.ru_maxrss / 1024, "summary": stdout.strip(), "bytes": size, "converged": converged}
 
 
 def single_loop(points: int = 200) -> float:
@@ -73,7 +85,7 @@ def single_loop(points: int = 200) -> float:
 
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "s.toml"
-        p.write_text(SCENE.format(n1=1, n2=1))
+        p.write_text(SCENE.format(n1=1, n2=1, t_ref=300.0))
         base = thermoopt.Scene.from_toml(p).without_sweep()
     rng = np.random.default_rng(0)
     strains = rng.uniform(0.005, 0.1, points)
@@ -92,6 +104,8 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, help="run on a local Dask cluster of N workers instead")
     ap.add_argument("--grid", type=int, default=317, help="points per axis of the main grid (default 317)")
     ap.add_argument("--repeat", type=int, default=3, help="runs of the start-up and main sweeps (median and best)")
+    ap.add_argument("--stability", action="store_true",
+                    help="also the same grid with t_ref = 1300 K, where part of it has no equilibrium")
     args = ap.parse_args(argv)
     extra = []
     if args.threads:
@@ -111,6 +125,8 @@ def main(argv=None) -> int:
             starts.append(run_sweep(folder, 1, 1, extra))
             mains.append(run_sweep(folder, args.grid, args.grid, extra))
         big = run_sweep(folder, 1000, 1000, extra) if args.big else None
+        maps = [run_sweep(folder, args.grid, args.grid, extra, t_ref=1300.0)
+                for _ in range(max(1, args.repeat))] if args.stability else []
     start = sorted(starts, key=lambda r: r["wall"])[len(starts) // 2]
     main_run = sorted(mains, key=lambda r: r["wall"])[len(mains) // 2]
     assert all(r["rows"] == r["points"] for r in mains)
@@ -129,6 +145,18 @@ def main(argv=None) -> int:
     print(f"  timed inside the sweep:        {inside[len(inside) // 2]:,.0f} scenes/s median, {inside[-1]:,.0f} best "
           "(scene read to last fsync, imports aside)")
     print(f"single loop over thermoopt.solve: {loop:,.0f} scenes/s  (speed-up {rate / loop:,.0f}x)")
+    if maps:
+        print("\nsweep rate with and without points that have no equilibrium (start-up aside; median of "
+              f"{len(maps)}; the machine is shared, so CPU time is given too):")
+        print("| grid | points | without equilibrium | scenes/s (wall) | scenes per CPU-second |")
+        print("|---|---:|---:|---:|---:|")
+        for name, runs in (("t_ref = t_cold = 300 K (every point solves)", mains),
+                           ("t_ref = 1300 K (a stability map)", maps)):
+            wall = sorted(r["points"] / max(r["wall"] - s["wall"], 1e-9) for r, s in zip(runs, starts))
+            cpu = sorted(r["points"] / max(r["cpu"] - s["cpu"], 1e-9) for r, s in zip(runs, starts))
+            share = 1 - runs[0]["converged"] / runs[0]["points"]
+            print(f"| {name} | {runs[0]['points']:,} | {share:.1%} | {wall[len(wall) // 2]:,.0f} | "
+                  f"{cpu[len(cpu) // 2]:,.0f} |")
     if big is not None:
         assert big["rows"] == big["points"]
         big_rate = big["points"] / (big["wall"] - start["wall"])

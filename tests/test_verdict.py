@@ -185,6 +185,13 @@ def _config(rng):
                 radius=float(10 ** rng.uniform(-3.5, -2.5)))
 
 
+def assert_answer(r) -> None:
+    """Within tol where CONVERGED; at the floor at most FLOOR_LIMIT, and then the result says so."""
+    bound = 1e-8 if r.status == "CONVERGED" else verify.FLOOR_LIMIT
+    assert max(model_residual(r.scene, r)) <= bound, r.scene.describe()
+    assert r.status == "CONVERGED" or any("floor" in w_ for w_ in r.warnings)
+
+
 def test_seeded_stress_near_contact_loss():
     rng = np.random.default_rng(13)
     seen = {"converged": 0, "none": 0, "failed": 0}
@@ -198,17 +205,14 @@ def test_seeded_stress_near_contact_loss():
         if not 0 < eps_min < 0.5:
             continue
         neighbour = thermoopt.solve(chain_scene(eps_min * (1 + 2e-3), **cfg))  # must exist, well above
-        assert max(model_residual(neighbour.scene, neighbour)) <= 1e-6
+        assert_answer(neighbour)
         for u in rng.uniform(-1e-3, 1e-3, 3):
             sc = chain_scene(eps_min * (1 + u), **cfg)
             r = thermoopt.solve(sc, on_failure="return")
             if r.converged:
                 seen["converged"] += 1
                 assert u > 0, f"an equilibrium below the threshold {eps_min:.10g}: {cfg}"
-                # within tol where CONVERGED; at the floor at most FLOOR_LIMIT, and the result says so
-                bound = 1e-8 if r.status == "CONVERGED" else verify.FLOOR_LIMIT
-                assert max(model_residual(sc, r)) <= bound, cfg
-                assert r.status == "CONVERGED" or any("floor" in w_ for w_ in r.warnings)
+                assert_answer(r)
             elif r.status == "NO_EQUILIBRIUM":
                 seen["none"] += 1
                 assert u < 0, f"no equilibrium reported above the threshold: {cfg}, {r.message}"
@@ -226,3 +230,25 @@ def test_seeded_stress_near_contact_loss():
                 assert r.status in ("IMPRECISE", "FAILED", "RESIDUAL", "SPREAD"), r.status
     assert seen["converged"] >= 5 and seen["none"] >= 5, seen
     assert seen["failed"] <= 0.2 * sum(seen.values()), seen  # honest failures (precision), never wrong answers
+
+
+# ------------------------------------------------------------------ item 7: the batched existence test
+def test_sweep_decides_no_equilibrium_in_the_batch_as_a_single_solve_does(monkeypatch):
+    """Was: every point without equilibrium went to the per-point fallback (~30 ms each)."""
+    from thermoopt.sweeps import chunk, sweep
+
+    retried = []
+    original = chunk._solve_alone
+    monkeypatch.setattr(chunk, "_solve_alone", lambda plan, flat, j, out, one: (retried.append(flat),
+                                                                                 original(plan, flat, j, out, one)))
+    strains = [0.002, FOLD * (1 - 1e-6), FOLD * (1 - 1e-9), FOLD * (1 + 1e-6), 0.005]
+    rows = sweep(chain_scene(0.004), {"load.strain": strains, "load.t_hot": [800.0, 700.0]}, threads=1)
+    table = {(float(a), float(b)): (bool(c), str(m)) for a, b, c, m in
+             zip(rows["load.strain"], rows["load.t_hot"], rows["converged"], rows["message"])}
+    for (e, t_hot), (ok, msg) in table.items():
+        single = thermoopt.solve(chain_scene(e, t_hot=t_hot), on_failure="return")
+        assert ok == single.converged, (e, t_hot)
+        if not ok:
+            assert msg == single.message and single.status == "NO_EQUILIBRIUM"
+    assert sum(not ok for ok, _ in table.values()) >= 4
+    assert all(bool(rows["converged"][j]) for j in retried)  # no-equilibrium rows: decided in the batch

@@ -8,8 +8,9 @@ from .solve import solve
 from .cma import CmaResult, solve_cma
 from .inverse import FitResult, fit
 from .sweeps import sweep
+from .verify import Status, Verdict
 
 __version__ = "0.1.0"
 
 __all__ = ["Scene", "solve", "Result", "ContinuationPath", "Material", "LIBRARY", "ThermooptError",
-           "InvalidScene", "InvalidData", "NoEquilibrium", "ContactLost", "ConvergenceError", "__version__"]
+           "InvalidScene", "InvalidData", "NoEquilibrium", "ContactLost", "ConvergenceError", "Status", "Verdict", "__version__"]

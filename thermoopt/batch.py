@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import chain, laws
-from .verify import check
+from . import chain, existence, laws
+from .verify import Status, check
 
 #: Fixed-point sweeps before a scene is handed to Newton.
 FIXED_POINT_ITERS = 40
@@ -336,7 +336,9 @@ class Solution:
     """Verified states of a batch, per scene: ``ok``, and where ok, ``w`` (m), ``T`` (K), ``iterations``,
     ``residual`` (max per-particle residual relative to the scene's own F and Q) and ``quantities`` (force, heat, stress, k_eff);
     ``tier``: 1 fixed point, 2 Newton, 0 not solved (left to the caller's per-scene fallback);
-    ``status``: the verifier's ``verify.Status`` code per scene."""
+    ``status``: the verifier's ``verify.Status`` code per scene (NO_EQUILIBRIUM where the existence
+    test proves there is none); ``threshold``: the smallest strain with an equilibrium, where tested, and
+    ``t_fold`` the mean temperature (K) there."""
 
     ok: np.ndarray
     w: np.ndarray
@@ -346,6 +348,8 @@ class Solution:
     quantities: dict
     tier: np.ndarray
     status: np.ndarray
+    threshold: np.ndarray
+    t_fold: np.ndarray
 
 
 def _settle(P, T0):
@@ -416,8 +420,9 @@ def solve(P: dict, tol: float, seed: np.ndarray | None = None, sys=None, threads
     verdict = check(w, T, P, tol)
     ok = verdict.ok
     tier = np.where(ok, 1, 0)
-    if sys is not None and not ok.all():
-        idx = np.flatnonzero(~ok)
+    threshold, t_fold, none = existence_test(P, ~ok)
+    if sys is not None and not (ok | none).all():
+        idx = np.flatnonzero(~ok & ~none)
         sys = sys() if callable(sys) else sys  # built only when some scene needs it
         Pn = take(P, idx)
         z0 = expansion_start(Pn)
@@ -435,5 +440,27 @@ def solve(P: dict, tol: float, seed: np.ndarray | None = None, sys=None, threads
             verdict = check(w, T, P, tol)  # every reported state passes the full check as it stands
             ok = verdict.ok
     q = quantities(w, T, P, c=verdict.contacts)
+    status = np.where(none & ~ok, Status.NO_EQUILIBRIUM, verdict.status)
     return Solution(ok=ok, w=w, T=T, iterations=it, residual=verdict.residual, quantities=q,
-                    tier=np.where(ok, tier, 0), status=verdict.status)
+                    tier=np.where(ok, tier, 0), status=status, threshold=threshold,
+                    t_fold=t_fold)
+
+
+def existence_test(P: dict, which: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(threshold, t_fold, none) per scene: the fold threshold of ``existence.threshold`` for the scenes
+    ``which`` (NaN elsewhere), the mean temperature (K) there, and True where the scene's strain does not
+    exceed it (no equilibrium at all).
+
+    Vectorised over those scenes, and the same criterion as a single solve's ContactLost, so a
+    sweep's no-equilibrium rows cost about as much as its solved ones and say the same.
+    """
+    B = size(P)
+    threshold, t_fold = np.full(B, np.nan), np.full(B, np.nan)
+    none = np.zeros(B, dtype=bool)
+    idx = np.flatnonzero(which)
+    if len(idx):
+        Pi = take(P, idx)
+        eps_min, _, T = existence.threshold(Pi)
+        threshold[idx], t_fold[idx] = eps_min, np.mean(T, axis=0)
+        none[idx] = ~(np.asarray(Pi["strain"]) > eps_min)
+    return threshold, t_fold, none

@@ -183,24 +183,28 @@ def linear_profile(P: dict) -> np.ndarray:
     return P["t_cold"] + (P["t_hot"] - P["t_cold"]) / mc["L0"] * mc["X"]
 
 
-def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None):
+def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None,
+          FQ0: tuple[float, float] | None = None):
     """(F, Q, T, iterations) of the coupled chain.
 
     Broyden's method on (log F, Q) with a finite-difference first Jacobian
     (refreshed when progress stalls) and backtracking; F > 0 by construction,
     so the open-chain false root cannot be reached. Raises ContactLost where
-    no closed load path exists.
+    no closed load path exists. ``FQ0``: a starting (F (N), Q (W)).
     """
     if is_decoupled(P):
         F, Q, T = decoupled(P)
         return F, Q, T, 0
     C = Constants(P)
     T = linear_profile(P) if T0 is None else np.array(T0, dtype=float)
-    try:
-        F = force_at_temperatures(T, P, C)
-    except ContactLost:
-        F = _bracket_force(P, C)
-    Q, T = series_heat(F, P, T, C)
+    if FQ0 is not None:
+        F, Q = FQ0
+    else:
+        try:
+            F = force_at_temperatures(T, P, C)
+        except ContactLost:
+            F = _bracket_force(P, C)
+        Q, T = series_heat(F, P, T, C)
     F_s, Q_s = P["F_s"], P["Q_s"]
 
     def fun(y, T):
@@ -266,7 +270,17 @@ def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None
             return F, Q, T, it + extra
         except (ContactLost, ConvergenceError):
             pass
-    return F_s * math.exp(y[0]), y[1] * Q_s, T, it
+    F, Q = F_s * math.exp(y[0]), y[1] * Q_s
+    if FQ0 is None and F > 0 and Q != 0 and max(F_s / F, Q_s / abs(Q)) > 10:
+        # near contact loss F and Q lie far below the pre-solve scales, on which tol says little
+        # about the answer's own balance: polish on its own scales (as methods.own_scales does)
+        P_own = dict(P, F_s=F, Q_s=abs(Q), ell=P["ell"] * min(1.0, (F / F_s) ** (2 / 3)))
+        try:
+            F2, Q2, T2, it2 = solve(P_own, tol, max_iter, T0=T, FQ0=(F, Q))
+            return F2, Q2, T2, it + it2
+        except (ContactLost, ConvergenceError):
+            pass
+    return F, Q, T, it
 
 
 def _geometry_at(F: float, P: dict, T: np.ndarray, C: Constants):

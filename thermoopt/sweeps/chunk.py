@@ -18,7 +18,8 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from .. import batch
+from .. import batch, existence
+from ..verify import Status
 from ..errors import InvalidScene, NoEquilibrium
 from .plan import Plan
 
@@ -142,7 +143,13 @@ def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int =
                 out[name][good] = sol.quantities[name][mine][okm]
             out["iterations"][good] = sol.iterations[mine][okm]
             out["residual"][good] = sol.residual[mine][okm]
-            retry.extend(rows[~okm].tolist())
+            # proved without equilibrium by the batched existence test: the single solve's reason, no retry
+            none = ~okm & (sol.status[mine] == Status.NO_EQUILIBRIUM)
+            for j, b in zip(rows[none], np.flatnonzero(mine)[none]):
+                out["message"][j] = existence.message(float(Pb["strain"][b]), float(sol.threshold[b]),
+                                                      float(sol.t_fold[b]), float(np.broadcast_to(
+                                                          Pb["t_ref"], Pb["strain"].shape)[b]))
+            retry.extend(rows[~okm & ~none].tolist())
     for j in sorted(retry):
         _solve_alone(plan, int(flat[j]), j, out, solve_one)
     text = plan.format_rows(idx, out)
