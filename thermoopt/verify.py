@@ -146,48 +146,51 @@ def heat_scale(c: dict, T, P: dict):
     0; there the heat balance says the temperatures are uniform, judged
     relative to the largest conductance times the absolute temperature.
     """
-    Q_max = np.max(np.abs(c["Q"]), axis=0)
-    no_heat = (np.asarray(P["t_hot"]) == np.asarray(P["t_cold"])) | (np.asarray(P["h_cold"]) == 0) \
-        | (np.asarray(P["h_hot"]) == 0)
-    uniform = np.max(c["G"], axis=0) * np.max(np.abs(T), axis=0)
-    return np.where(no_heat, uniform, Q_max)
+    Q_max = np.abs(c["Q"]).max(0)
+    no_heat = (P["t_hot"] == P["t_cold"]) | (P["h_cold"] == 0) | (P["h_hot"] == 0)
+    if not (no_heat.any() if np.ndim(no_heat) else no_heat):
+        return Q_max
+    return _pick(no_heat, c["G"].max(0) * np.abs(T).max(0), Q_max)
+
+
+def _pick(cond, a, b):
+    """a where cond, else b: np.where for arrays, a cheap branch for the scalars of one scene."""
+    return np.where(cond, a, b) if np.ndim(cond) else (a if cond else b)
 
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")  # a bad state is judged, not warned about
 def check(w, T, P: dict, tol: float) -> Verdict:
     """Judge the state (w (m), T (K)) of parameters ``P`` at tolerance ``tol`` (relative)."""
     w, T = np.asarray(w, dtype=float), np.asarray(T, dtype=float)
-    finite = np.all(np.isfinite(w), axis=0) & np.all(np.isfinite(T), axis=0)
+    finite = np.isfinite(w).all(0) & np.isfinite(T).all(0)
     if w.ndim == 1 and not finite:
         nan = math.nan
         return Verdict(Status.NOT_FINITE, math.inf, nan, nan, 0, nan, nan, tol, None, nan)
     c = chain.contact_state(w, T, P)
     F, Q, gamma = c["F"], c["Q"], c["gamma"]
     rF, rQ = chain.residual(w, T, P, c=c)
-    F_s = np.max(np.abs(F), axis=0)
+    F_s = F.max(0)  # forces are >= 0
     Q_s = heat_scale(c, T, P)
-    eF, eQ = np.abs(rF) / F_s, np.abs(rQ) / Q_s
-    per = np.maximum(eF, eQ)
-    res = np.max(per, axis=0)
-    spread = np.maximum(np.ptp(F, axis=0) / F_s, np.ptp(Q, axis=0) / Q_s)
-    worst_p = np.argmax(np.where(np.isfinite(per), per, np.inf), axis=0)
-    j_open = np.argmin(gamma, axis=0)
-    g_min = np.min(gamma, axis=0)
+    per = np.maximum(np.abs(rF) / F_s, np.abs(rQ) / Q_s)
+    res = per.max(0)
+    spread = np.maximum((F_s - F.min(0)) / F_s, (Q.max(0) - Q.min(0)) / Q_s)
+    g_min = gamma.min(0)
     finite = finite & np.isfinite(res) & np.isfinite(spread)
     closed = g_min > 0
     big = np.maximum(res, spread)
     passed = finite & closed & (big <= tol)
-    floor = np.full(np.shape(res), math.nan)
     above = finite & closed & ~passed
-    if np.any(above):
-        floor = np.where(above, chain.residual_floor(w, T, P, c, F_s=F_s, Q_s=Q_s), math.nan)
+    floor = math.nan if np.ndim(above) == 0 else np.full(np.shape(above), math.nan)
+    if above.any() if np.ndim(above) else above:
+        floor = _pick(above, chain.residual_floor(w, T, P, c, F_s=F_s, Q_s=Q_s), floor)
     at_floor = above & (big <= floor)
-    status = np.select(
-        [~finite, ~closed, passed, at_floor & (big <= FLOOR_LIMIT), at_floor, res >= spread],
-        [Status.NOT_FINITE, Status.CONTACT_OPEN, Status.CONVERGED, Status.AT_FLOOR, Status.IMPRECISE,
-         Status.RESIDUAL], Status.SPREAD)
-    worst = np.where(closed, worst_p, j_open)
-    res = np.where(finite, res, math.inf)
+    # the first that holds, in this order, names the verdict
+    status = _pick(res >= spread, Status.RESIDUAL, Status.SPREAD)
+    for cond, name in ((at_floor, Status.IMPRECISE), (at_floor & (big <= FLOOR_LIMIT), Status.AT_FLOOR),
+                       (passed, Status.CONVERGED), (~closed, Status.CONTACT_OPEN), (~finite, Status.NOT_FINITE)):
+        status = _pick(cond, name, status)
+    worst = _pick(closed, per.argmax(0), gamma.argmin(0))  # argmax finds a NaN first: the bad particle
+    res = _pick(finite, res, math.inf)
     if np.ndim(status) == 0:
         return Verdict(Status(int(status)), float(res), float(spread), float(floor), int(worst), float(F_s),
                        float(Q_s), tol, c, float(g_min))
