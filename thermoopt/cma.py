@@ -159,12 +159,13 @@ class CmaResult:
     warnings: list = field(default_factory=list)
     converged: bool = True
     model: str = "cma"
+    status: str = "CONVERGED"  # a closed form: nothing to verify
 
     def to_dict(self) -> dict:
         """The JSON object of INTERFACE.md, with the keys that apply to a continuum."""
         lst = lambda a: [float(v) for v in a]
         return {
-            "converged": True, "model": "cma", "method": "cma:closed-form",
+            "converged": True, "status": self.status, "model": "cma", "method": "cma:closed-form",
             "force": float(self.force), "heat": float(self.heat), "stress": float(self.stress),
             "k_eff": float(self.k_eff),
             "c_sigma": float(self.c_sigma), "c_sigma_name": self.c_sigma_name, "conductivity": self.conductivity,

@@ -29,8 +29,8 @@ from . import chain, laws
 from .errors import ContactLost
 
 #: log-spaced forces of the coarse scan for the fold, and golden-section steps refining it
-GRID = 48
-GOLDEN_STEPS = 44
+GRID = 28
+GOLDEN_STEPS = 26
 #: the scan spans this many e-folds of F below the largest force at which the fold can lie
 SPAN = 46.0
 _HEAT_ITERS = 60
@@ -54,7 +54,8 @@ def heat_at_force(F, P: dict, T):
     h_cold, h_hot = np.asarray(P["h_cold"]), np.asarray(P["h_hot"])
     insulated = (h_cold == 0) | (h_hot == 0)
     T = np.array(T, dtype=float)
-    tiny = 1e-15 * np.maximum(np.abs(t_hot - t_cold), 1e-300)
+    # s(F) needs T to alpha * dT_err relative: 1e-13 of T is far below what it resolves
+    tiny = 1e-13 * np.maximum(np.abs(t_hot), np.abs(t_cold))
     Q = 0 * t_cold
     for _ in range(_HEAT_ITERS):
         R_star = chain.effective_radii(P["radius"] + growth * (T - P["t_ref"]))
