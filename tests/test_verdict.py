@@ -252,3 +252,21 @@ def test_sweep_decides_no_equilibrium_in_the_batch_as_a_single_solve_does(monkey
             assert msg == single.message and single.status == "NO_EQUILIBRIUM"
     assert sum(not ok for ok, _ in table.values()) >= 4
     assert all(bool(rows["converged"][j]) for j in retried)  # no-equilibrium rows: decided in the batch
+
+
+def test_open_contact_maps_to_contact_lost_without_reading_the_reason(monkeypatch):
+    from thermoopt import methods
+
+    sc = chain_scene(0.01, t_cold=300.0, t_hot=600.0, t_ref=300.0)
+    r = thermoopt.solve(sc)
+    w, T = r.state
+    w_open = w.copy()
+    w_open[-1] += 2 * r.overlap[-1]  # pull the last sphere off the hot wall
+    monkeypatch.setattr(methods, "run", lambda *a, **k: methods.Attempt(w_open, T, 1, "full", "stub"))
+    with pytest.raises(ContactLost) as err:
+        thermoopt.solve(sc)
+    assert err.value.info["status"] == "CONTACT_OPEN" and err.value.info["contact"] == sc.n
+    v = verify.check(w_open, T, scene_parameters(sc), 1e-10)
+    assert v.status == Status.CONTACT_OPEN and v.worst == sc.n and "is open" in v.reason
+    nan = verify.check(w * np.nan, T, scene_parameters(sc), 1e-10)
+    assert nan.status == Status.NOT_FINITE and not nan.ok
