@@ -20,7 +20,7 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
     """Move parameter ``name`` of ``P_target`` from ``start`` to its target value, starting from state ``z``.
 
     ``corrector(z0, P) -> (z, iterations)`` solves at fixed parameters;
-    ``accept(z, P) -> (ok, residual, reason)`` verifies. Returns (z, path,
+    ``accept(z, P) -> Verdict`` verifies (``verify.check``). Returns (z, path,
     iterations). Raises ConvergenceError when the step falls below
     ``min_step`` (a fraction of the whole path).
     """
@@ -44,7 +44,7 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
         path.heat.append(float(q["heat"]))
         path.states.append(np.array(z_))
 
-    lam, step, total_iter = 0.0, first_step, 0
+    lam, step, total_iter, verdict = 0.0, first_step, 0, None
     record(0.0, z)
     for _ in range(max_steps):
         if lam >= 1.0:
@@ -61,9 +61,10 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
         try:
             z_new, it = corrector(z_pred, P1)
             total_iter += it
-            ok, res, why = accept(z_new, P1)
+            verdict = accept(z_new, P1)
+            ok, why = verdict.ok, verdict.reason
         except ConvergenceError as exc:
-            ok, why = False, str(exc)
+            ok, why, verdict = False, str(exc), None
             it = 99
         if ok:
             lam += step
@@ -77,6 +78,7 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
                 raise ConvergenceError(
                     f"continuation in {path.key} stalled at {P0[name]:.6g} (target {target:.6g}): "
                     f"the step fell below {min_step:g} of the path; last failure: {why}",
-                    reason="continuation step floor", iterations=total_iter, path=path)
+                    reason="continuation step floor", iterations=total_iter, path=path,
+                    status=None if verdict is None else verdict.status.name)
     raise ConvergenceError(f"continuation in {path.key} took more than {max_steps} steps",
                            reason="continuation step limit", iterations=total_iter, path=path)

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from . import contacts
+from . import contacts, existence
 from .chain import conductances, effective_radii, law_of, material_constants, thermal_growth
 from .errors import ContactLost, ConvergenceError
 
@@ -147,12 +147,9 @@ def state_from_force(F: float, T: np.ndarray, P: dict, C: Constants | None = Non
     return w1 + np.concatenate(([0.0], np.cumsum(steps)))
 
 
-def _lost(P: dict, C: Constants, T: np.ndarray, how: str) -> ContactLost:
-    short = -C.need(T) / C.L0
-    return ContactLost(
-        f"no equilibrium: {how} (mean {np.mean(T):.6g} K, t_ref {P['t_ref']:.6g} K), thermal contraction "
-        f"frees the chain from the walls; the strain {P['strain']:.6g} falls short by {short:.3g} "
-        f"(contact needs strain > {P['strain'] + short:.6g})", shortfall=short, contact=None)
+def _lost(P: dict, C: Constants, T: np.ndarray) -> ContactLost:
+    """ContactLost where the chain at temperatures T (independent of F) cannot span the gap."""
+    return existence.lost(P, P["strain"] - C.need(T) / C.L0, T)
 
 
 def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) -> float:
@@ -163,7 +160,7 @@ def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) ->
     C = _constants(P, C)
     need = C.need(T)
     if not need > 0:
-        raise _lost(P, C, T, "at the chain's temperatures")
+        raise _lost(P, C, T)
     return C.force_for_length(need, C.radii(T))
 
 
@@ -222,13 +219,14 @@ def linear_profile(P: dict) -> np.ndarray:
     return P["t_cold"] + (P["t_hot"] - P["t_cold"]) / mc["L0"] * mc["X"]
 
 
-def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None):
+def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None,
+          FQ0: tuple[float, float] | None = None):
     """(F, Q, T, iterations) of the coupled chain.
 
     Broyden's method on (log F, Q) with a finite-difference first Jacobian
     (refreshed when progress stalls) and backtracking; F > 0 by construction,
     so the open-chain false root cannot be reached. Raises ContactLost where
-    no closed load path exists.
+    no closed load path exists. ``FQ0``: a starting (F (N), Q (W)).
     """
     if is_decoupled(P):
         F, Q, T = decoupled(P)
@@ -239,11 +237,14 @@ def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None
         if settled is not None:
             return settled
     T = linear_profile(P) if T0 is None else np.array(T0, dtype=float)
-    try:
-        F = force_at_temperatures(T, P, C)
-    except ContactLost:
-        F = _bracket_force(P, C)
-    Q, T = series_heat(F, P, T, C)
+    if FQ0 is not None:
+        F, Q = FQ0
+    else:
+        try:
+            F = force_at_temperatures(T, P, C)
+        except ContactLost:
+            F = _bracket_force(P, C)
+        Q, T = series_heat(F, P, T, C)
     F_s, Q_s = P["F_s"], P["Q_s"]
 
     def fun(y, T):
@@ -308,7 +309,17 @@ def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None
             return F, Q, T, it + extra
         except (ContactLost, ConvergenceError):
             pass
-    return F_s * math.exp(y[0]), y[1] * Q_s, T, it
+    F, Q = F_s * math.exp(y[0]), y[1] * Q_s
+    if FQ0 is None and F > 0 and Q != 0 and max(F_s / F, Q_s / abs(Q)) > 10:
+        # near contact loss F and Q lie far below the pre-solve scales, on which tol says little
+        # about the answer's own balance: polish on its own scales (as methods.own_scales does)
+        P_own = dict(P, F_s=F, Q_s=abs(Q), ell=P["ell"] * min(1.0, (F / F_s) ** (2 / 3)))
+        try:
+            F2, Q2, T2, it2 = solve(P_own, tol, max_iter, T0=T, FQ0=(F, Q))
+            return F2, Q2, T2, it + it2
+        except (ContactLost, ConvergenceError):
+            pass
+    return F, Q, T, it
 
 
 def _fixed_point(P: dict, C: Constants, tol: float):
@@ -367,10 +378,14 @@ def _bracketed(P: dict, C: Constants, tol: float):
             g = math.nan
         values.append(g)
     rising = [i for i in range(len(grid) - 1) if values[i] < 0 < values[i + 1]]
-    if not rising:
-        raise ConvergenceError("no bracket of the geometric end condition", method="reduced", reason="bracket")
-    i = rising[-1]
-    a, b, ga, gb = grid[i], grid[i + 1], values[i], values[i + 1]
+    if rising:
+        i = rising[-1]
+        a, b, ga, gb = grid[i], grid[i + 1], values[i], values[i + 1]
+    else:  # near a fold the dip of s(F) below the strain can be narrower than the grid
+        a, b = (v - math.log(P["F_s"]) for v in _rising_bracket(P))
+        ga, gb = (_geometry_at(P["F_s"] * math.exp(v), P, T, C)[0] for v in (a, b))
+        if not ga < 0 < gb:
+            raise ConvergenceError("no bracket of the geometric end condition", method="reduced", reason="bracket")
     side, count = 0, 0
     while b - a > 1e-15 * max(1.0, abs(b)) and count < 200:
         m = (a * gb - b * ga) / (gb - ga)
@@ -404,8 +419,7 @@ def _bracket_force(P: dict, C: Constants) -> float:
     need_max = P["strain"] * C.L0 + 2 * float(np.sum(np.maximum(growth * (t_lo - P["t_ref"]),
                                                                  growth * (t_hi - P["t_ref"]))))
     if not need_max > 0:
-        Q, T = heat_at_force(P["F_s"] * 1e-12, P, T, C)
-        raise _lost(P, C, T, "at any temperatures between the walls, e.g. those with vanishing force")
+        return _beyond_scan(P)
     T_big = np.where(growth >= 0, t_hi, t_lo)  # each sphere at its largest: the smallest overlap per force
     F_max = C.force_for_length(need_max, C.radii(T_big))
     s_max = math.log(2 * F_max / P["F_s"])
@@ -423,8 +437,33 @@ def _bracket_force(P: dict, C: Constants) -> float:
             closed_below = True  # the gap is wider than the overlaps at this force
         elif closed_below:
             return F
-    raise _lost(P, C, first if first is not None else linear_profile(P), "with vanishing force, at the "
-                "temperatures the chain then settles at")
+    return _beyond_scan(P)
+
+
+def _rising_bracket(P: dict) -> tuple[float, float]:
+    """(log F_lo, log F_hi) around the stable equilibrium force: the fold's force (existence.threshold),
+    where s(F) < strain, and a force above which s(F) > strain. ContactLost below the fold."""
+    eps_min, F_min, T = existence.threshold(P)
+    if not P["strain"] > eps_min:
+        raise existence.lost(P, float(eps_min), T)
+    return math.log(float(F_min)), math.log(float(existence.force_bound(P, P["strain"])))
+
+
+def _beyond_scan(P: dict) -> float:
+    """Where the upward scan finds no closing force: the fold decides. A force (N) on the rising branch
+    at which the chain closes (s(F) >= strain), by bisection in log F; ContactLost below the fold."""
+    lo, hi = _rising_bracket(P)
+    T = linear_profile(P)
+    for _ in range(100):
+        if hi - lo <= 1e-13 * max(1.0, abs(hi)):
+            break
+        mid = 0.5 * (lo + hi)
+        s, T = existence.strain_at_force(math.exp(mid), P, T)
+        if s < P["strain"]:
+            lo = mid
+        else:
+            hi = mid
+    return math.exp(hi)
 
 
 def require_equilibrium(P: dict) -> None:
