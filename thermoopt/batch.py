@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import chain, existence, laws
-from .reduced import half_sum as _half_sum
+from .chain import half_sum as _half_sum, linear_profile
 from .verify import Status, check
 
 #: Fixed-point sweeps before a scene is handed to Newton.
@@ -128,13 +128,6 @@ def _wall_resistance(a, k, h):
 
 
 # ---------------------------------------------------------------- fixed point
-def linear_profile(P: dict) -> np.ndarray:
-    """Temperatures (N, B) linear in the reference position between the walls (K)."""
-    X = chain.reference_centres(P["radius"])
-    L0 = 2 * np.sum(P["radius"], axis=0)
-    return P["t_cold"] + (P["t_hot"] - P["t_cold"]) * (X / L0)
-
-
 def moduli(P: dict) -> np.ndarray:
     """E* (Pa) of every contact, (N+1, B or 1): ghost moduli at the walls, pair moduli between."""
     return chain.material_constants(P)["E_star"]

@@ -99,6 +99,19 @@ def material_constants(P) -> dict:
     return out
 
 
+def half_sum(g):
+    """Total overlap (m) with the two wall overlaps counted half: the length the chain gives up
+    (a wall moves by d while the sphere-ghost overlap changes by 2 d). Axis 0 is the contacts;
+    a trailing scene axis is kept."""
+    return g[0] / 2 + np.sum(g[1:-1], axis=0) + g[-1] / 2
+
+
+def linear_profile(P: dict) -> np.ndarray:
+    """Temperatures (K) linear in the reference position between the wall temperatures ((N,) or (N, B))."""
+    mc = material_constants(P)
+    return P["t_cold"] + (P["t_hot"] - P["t_cold"]) * (mc["X"] / mc["L0"])
+
+
 def effective_radii(R):
     """R* (m) of every contact from the particle radii R: R/2 at the walls (sphere and ghost), eq. (5) between."""
     R_l, R_r = _lr(R)

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from . import chain, laws
+from . import chain, contacts
 from .errors import ContactLost
 
 #: log-spaced forces of the coarse scan for the fold, and golden-section steps refining it
@@ -34,10 +34,6 @@ GOLDEN_STEPS = 26
 #: the scan spans this many e-folds of F below the largest force at which the fold can lie
 SPAN = 46.0
 _HEAT_ITERS = 60
-
-
-def _half_sum(g):
-    return g[0] / 2 + np.sum(g[1:-1], axis=0) + g[-1] / 2
 
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")
@@ -59,7 +55,8 @@ def heat_at_force(F, P: dict, T):
     Q = 0 * t_cold
     for _ in range(_HEAT_ITERS):
         R_star = chain.effective_radii(P["radius"] + growth * (T - P["t_ref"]))
-        G = chain.conductances(laws.contact_radius_from_force(F, mc["E_star"], R_star), P, mc["k_star"])
+        a = chain.law_of(P).radius_from_force(F, {"E_star": mc["E_star"], "R_star": R_star})
+        G = chain.conductances(a, P, mc["k_star"])
         Q = np.where(insulated, 0.0, (t_hot - t_cold) / np.sum(1 / G, axis=0))
         T_new = t_cold + np.cumsum(Q / G[:-1], axis=0)
         T_new = np.where(h_cold == 0, t_hot, np.where(h_hot == 0, t_cold, T_new))
@@ -77,13 +74,8 @@ def strain_at_force(F, P: dict, T):
     mc = chain.material_constants(P)
     growth = P["radius"] * P["alpha"]
     R_star = chain.effective_radii(P["radius"] + growth * (T - P["t_ref"]))
-    total = _half_sum(laws.overlap_from_force(F, mc["E_star"], R_star))
+    total = chain.half_sum(chain.law_of(P).overlap(F, {"E_star": mc["E_star"], "R_star": R_star}))
     return (total - 2 * np.sum(growth * (T - P["t_ref"]), axis=0)) / mc["L0"], T
-
-
-def _linear_profile(P):
-    mc = chain.material_constants(P)
-    return P["t_cold"] + (P["t_hot"] - P["t_cold"]) * (mc["X"] / mc["L0"])
 
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")
@@ -99,11 +91,25 @@ def force_bound(P: dict, s0):
     t_lo, t_hi = np.minimum(P["t_cold"], P["t_hot"]), np.maximum(P["t_cold"], P["t_hot"])
     th_max = 2 * np.sum(np.maximum(growth * (t_lo - P["t_ref"]), growth * (t_hi - P["t_ref"])), axis=0)
     T_big = np.where(growth >= 0, t_hi, t_lo)
-    c_min = _half_sum(laws.overlap_from_force(1.0, mc["E_star"], chain.effective_radii(P["radius"] + growth
-                                                                                          * (T_big - P["t_ref"]))))
+    c = {"E_star": mc["E_star"], "R_star": chain.effective_radii(P["radius"] + growth * (T_big - P["t_ref"]))}
     gap = np.maximum(mc["L0"] * s0 + th_max, 0.0)
     # where no dip is possible (gap 0), a bound of the size of the overlaps at the F -> 0 end is enough
-    return 2 * np.maximum(gap / c_min, 1e-30 * mc["L0"]) ** 1.5
+    law = chain.law_of(P)
+    return 2 * _force_for_length(law, c, np.maximum(gap, 1e-30 * mc["L0"] * chain.half_sum(law.overlap(1.0, c))))
+
+
+def _force_for_length(law, c: dict, length):
+    """The force (N, per scene) at which the overlaps, walls counted half, add up to ``length`` (m):
+    explicit for a power law, else by doubling (the total overlap rises with F for an invertible law)."""
+    if law.has(contacts.POWER_LAW):
+        return (length / chain.half_sum(law.overlap(1.0, c))) ** law.power
+    F = np.full(np.shape(length), 1e-30)
+    for _ in range(2100):  # 1e-30 N * 2^2100 exceeds any force a double can hold
+        short = chain.half_sum(law.overlap(F, c)) < length
+        if not np.any(short):
+            break
+        F = np.where(short, 2 * F, F)
+    return F
 
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")
@@ -114,7 +120,7 @@ def threshold(P: dict):
     section around its smallest value; F_min is the scan's lowest force
     where s rises from its F -> 0 limit (no fold).
     """
-    T = _linear_profile(P)
+    T = chain.linear_profile(P)
     F_top = force_bound(P, strain_at_force(1e-30 * P["F_s"], P, T)[0])
     F_top = force_bound(P, strain_at_force(F_top * math.exp(-SPAN), P, T)[0])
     lo, hi = np.log(F_top) - SPAN, np.log(F_top)

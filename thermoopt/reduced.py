@@ -15,7 +15,8 @@ import math
 import numpy as np
 
 from . import contacts, existence
-from .chain import conductances, effective_radii, law_of, material_constants, thermal_growth
+from .chain import (conductances, effective_radii, half_sum, law_of, linear_profile, material_constants,
+                    thermal_growth)
 from .errors import ContactLost, ConvergenceError
 
 _FIXED_POINT_ITERS = 200
@@ -75,12 +76,6 @@ class Constants:
         """Total overlap (m, walls counted half) the gap requires at temperatures T."""
         P = self.P
         return P["strain"] * self.L0 + 2 * float(np.sum(self.growth * (T - P["t_ref"])))
-
-
-def half_sum(g):
-    """Total overlap (m) with the two wall overlaps counted half: the length the chain gives up
-    (a wall moves by d while the sphere-ghost overlap changes by 2 d). Axis 0 is the contacts."""
-    return g[0] / 2 + np.sum(g[1:-1], axis=0) + g[-1] / 2
 
 
 def _constants(P, C):
@@ -211,12 +206,6 @@ def decoupled(P: dict) -> tuple[float, float, np.ndarray]:
 
 def is_decoupled(P: dict) -> bool:
     return (not np.any(P["alpha"])) or P["t_hot"] == P["t_cold"] or P["h_cold"] == 0 or P["h_hot"] == 0
-
-
-def linear_profile(P: dict) -> np.ndarray:
-    """Temperatures (K) linear in the reference position between the wall temperatures."""
-    mc = material_constants(P)
-    return P["t_cold"] + (P["t_hot"] - P["t_cold"]) / mc["L0"] * mc["X"]
 
 
 def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None,
