@@ -37,11 +37,12 @@ FIXED_POINT_ITERS = 40
 NEWTON_ITERS = 30
 
 # CasADi Function objects are shared by every thread of a process; evaluate
-# one at a time (the mapped call itself runs its own threads).
-_CASADI_LOCK = threading.Lock()
+# one at a time (the mapped call itself runs its own threads). Re-entrant:
+# ``thermoopt.solve`` takes it too, and a sweep's fallback calls solve holding it.
+_CASADI_LOCK = threading.RLock()
 
 
-def casadi_lock() -> threading.Lock:
+def casadi_lock() -> threading.RLock:
     """The lock held around every CasADi call made for a batch (and around per-scene fallbacks)."""
     return _CASADI_LOCK
 

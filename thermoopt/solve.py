@@ -1,11 +1,12 @@
 """``solve``: run a method on a scene, verify the answer, and wrap it in a Result."""
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
 
-from . import chain, methods
+from . import backend, chain, methods
 from .errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
 from .result import Result
 from .scene import Scene, validate_solve_options
@@ -20,8 +21,8 @@ def scene_parameters(scene: Scene) -> dict:
     return P
 
 
-def solve(scene: Scene, **options) -> Result:
-    """The verified steady equilibrium of ``scene`` (PMA).
+def solve(scene: Scene | str | os.PathLike, **options) -> Result:
+    """The verified steady equilibrium of ``scene`` (PMA): a Scene, or the path of a scene file.
 
     Keyword options override the scene's [solve] table: ``method`` (auto,
     newton, kinsol, ipopt, staggered, reduced, scipy), ``tol`` (on the scaled
@@ -34,7 +35,38 @@ def solve(scene: Scene, **options) -> Result:
     Raises ContactLost where no equilibrium exists, ConvergenceError where a
     method fails; with ``on_failure="return"`` both come back as a Result
     with ``converged = False`` and the reason in ``message``.
+
+    Thread-safe: solves in several threads run one at a time (they share
+    CasADi objects). Warnings that KINSOL or Ipopt print are captured into
+    ``result.warnings`` (failures: ``exc.info["backend"]``), one line each.
     """
+    scene = as_scene(scene)
+    with backend.casadi_lock():
+        with backend.captured_stderr() as chatter:
+            try:
+                result = _solve(scene, options)
+            except NoEquilibrium as exc:
+                failure = exc
+            else:
+                failure = None
+        if failure is not None:
+            failure.info["backend"] = list(chatter)
+            raise failure
+        result.warnings.extend(chatter)
+        return result
+
+
+def as_scene(scene) -> Scene:
+    """``scene`` itself, or the scene read from a path; TypeError naming what is expected otherwise."""
+    if isinstance(scene, Scene):
+        return scene
+    if isinstance(scene, (str, os.PathLike)):
+        return Scene.from_toml(scene)
+    raise TypeError(f"solve() needs a thermoopt.Scene or the path of a scene file (str or os.PathLike), "
+                    f"not {type(scene).__name__}")
+
+
+def _solve(scene: Scene, options: dict) -> Result:
     t0 = time.perf_counter()
     start = options.pop("start", None)
     guess = options.pop("guess", None)

@@ -1,0 +1,137 @@
+"""Regression tests of issue 13 (threads, writers, signals, bounds, exit 2, temp files, BOM, chatter).
+
+Each test pins one reproducer of the issue. Tests that could crash the
+interpreter (threads) or need real signals run a child process.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import thermoopt
+from thermoopt import InvalidScene, Scene
+from thermoopt.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = str(ROOT / "problems" / "quickstart.toml")
+
+
+def run_cli(argv, capsys):
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def one_line_error(code, err, *words):
+    assert code == 2, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in lines[0], lines[0]
+    return lines[0]
+
+
+def child(code: str, timeout: float = 120, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT, **kw)
+
+
+# ---------------------------------------------------------------- 4. threads
+THREADS = """
+import sys, threading, thermoopt
+method = sys.argv[1]
+def scene(i):  # one structure (N = 10, finite walls): the threads share its CasADi objects
+    return thermoopt.Scene.from_dict({"chain": {"n": 10, "radius": 1e-3, "material": "SS304"},
+        "load": {"strain": 0.01 + 0.002 * i, "t_cold": 300.0, "t_hot": 600.0 + 50 * i, "h_wall": 1e7}})
+scenes = [scene(i) for i in range(4)]
+serial = [thermoopt.solve(s, method=method) for s in scenes]
+out = [[] for _ in scenes]
+def work(i):
+    for _ in range(8):
+        out[i].append(thermoopt.solve(scenes[i], method=method))
+ts = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+[t.start() for t in ts]
+[t.join() for t in ts]
+worst = max(abs(r.force / serial[i].force - 1) + abs(r.heat / serial[i].heat - 1)
+            for i, rs in enumerate(out) for r in rs)
+print(len([r for rs in out for r in rs]), worst)
+"""
+
+
+@pytest.mark.parametrize("method", ["auto", "newton", "kinsol", "ipopt", "staggered"])
+def test_threads_solving_different_scenes_agree_with_serial_solves(method):
+    p = subprocess.run([sys.executable, "-c", THREADS, method], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert p.returncode == 0, f"exit {p.returncode}: {p.stderr[-500:]}"
+    count, worst = p.stdout.split()
+    assert int(count) == 32
+    assert float(worst) < 1e-9
+
+
+# ---------------------------------------------------------------- 13. backend chatter
+def _kinsol_chatter_scene() -> Scene:
+    # an SS304 chain of 3 where KINSOL's line search stalls near the answer (it prints a warning block)
+    return Scene.from_dict({"chain": {"n": 3, "radius": 1e-3, "material": "SS304"},
+                            "load": {"strain": 0.01, "t_cold": 300.0, "t_hot": 900.0, "h_wall": 1e7}})
+
+
+def test_backend_warnings_are_captured_one_line_each(capfd):
+    from thermoopt.backend import summarise
+
+    text = ('CasADi - 2026-12-15 00:25:02 WARNING("Module "KINSol" returned flag "KIN_LINESEARCH_NONCONV".\n'
+            'The description of this flag is: \n"The line search ..."\nConsult KINSOL documentation.") '
+            '[.../kinsol_interface.cpp:707]\n') * 2 + "other text\n"
+    lines, rest = summarise(text)
+    assert lines == ["backend: KINSOL returned KIN_LINESEARCH_NONCONV (2 times)"]
+    assert rest == "other text\n"
+
+
+def test_kinsol_warnings_go_to_the_result_not_stderr(capfd):
+    from thermoopt import backend
+
+    # CasADi prints from C++: write to fd 2 the way it does, inside a solve's capture
+    with backend.casadi_lock(), backend.captured_stderr() as lines:
+        os.write(2, b'CasADi - 2026 WARNING("Module "KINSol" returned flag "KIN_MXNEWT_5X_EXCEEDED".\n'
+                    b'Five consecutive steps ...") [.../kinsol_interface.cpp:707]\n')
+    assert lines == ["backend: KINSOL returned KIN_MXNEWT_5X_EXCEEDED"]
+    assert capfd.readouterr().err == ""
+
+
+def test_real_kinsol_solve_prints_nothing_on_stderr(capfd):
+    found = False
+    for strain in (0.002, 0.005, 0.01, 0.03):
+        for t_hot in (150.0, 600.0, 900.0):
+            sc = Scene.from_dict({"chain": {"n": 10, "radius": 1e-3, "material": "PTFE"},
+                                  "load": {"strain": strain, "t_cold": 300.0, "t_hot": t_hot, "h_wall": 1.0}})
+            r = thermoopt.solve(sc, method="kinsol", start="cold", max_iter=3, on_failure="return")
+            found = found or any(w.startswith("backend: KINSOL") for w in r.warnings)
+    assert capfd.readouterr().err == ""
+    assert found, "no KINSOL warning was provoked; pick another scene"
+
+
+def test_cli_failure_prints_one_line(tmp_path, capsys):
+    code, out, err = run_cli(["solve", QUICK, "--method", "kinsol", "--set", "load.t_hot=150",
+                              "--set", "load.strain=0.0005"], capsys)
+    assert code == 3
+    assert len(err.strip().splitlines()) == 1
+
+
+# ---------------------------------------------------------------- 14. solve(None), solve(path)
+def test_solve_accepts_a_path():
+    assert thermoopt.solve(QUICK).force == pytest.approx(thermoopt.solve(Scene.from_toml(QUICK)).force)
+    assert thermoopt.solve(Path(QUICK)).converged
+
+
+@pytest.mark.parametrize("bad", [None, 5, {"chain": {}}])
+def test_solve_of_a_non_scene_is_a_type_error(bad):
+    with pytest.raises(TypeError, match="Scene or the path of a scene file"):
+        thermoopt.solve(bad)
