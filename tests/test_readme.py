@@ -122,6 +122,31 @@ def test_python_block(index, workdir, monkeypatch):
     assert out.getvalue()
 
 
+DOC_MARK = "<!-- run by tests/test_readme.py -->"
+
+
+def doc_blocks() -> list[tuple[str, str]]:
+    """(file, code) of every python block in docs/*.md marked to be run (DOC_MARK on the line before)."""
+    out = []
+    for doc in sorted((ROOT / "docs").glob("*.md")):
+        for code in re.findall(rf"^{re.escape(DOC_MARK)}\n```python\n(.*?)^```", doc.read_text(), flags=re.M | re.S):
+            out.append((doc.name, code))
+    return out
+
+
+@pytest.mark.parametrize("doc,code", doc_blocks(), ids=[f"{d}-{i}" for i, (d, _) in enumerate(doc_blocks())])
+def test_doc_python_block(doc, code, workdir, monkeypatch):
+    monkeypatch.chdir(workdir)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(code, f"docs/{doc} python block", "exec"), {"__name__": "__doc__"})
+    assert out.getvalue()
+
+
+def test_some_doc_blocks_are_run():
+    assert any(d == "sweeps.md" for d, _ in doc_blocks())
+
+
 def test_examples_quickstart(workdir, monkeypatch):
     monkeypatch.chdir(workdir)
     monkeypatch.setattr(sys, "argv", ["quickstart.py", str(workdir / "out")])

@@ -135,3 +135,51 @@ def test_solve_accepts_a_path():
 def test_solve_of_a_non_scene_is_a_type_error(bad):
     with pytest.raises(TypeError, match="Scene or the path of a scene file"):
         thermoopt.solve(bad)
+
+
+# ---------------------------------------------------------------- 12. sweep points, not values
+ALPHA_SWEEP = {"chain": {"n": 5, "radius": 1e-3, "material": "SS304"},
+               "load": {"strain": 0.01, "t_cold": 300.0, "t_hot": 600.0, "h_wall": 1e7},
+               "sweep": {"chain.alpha": [1e-5, 1e-3, 2e-3], "load.t_hot": [400.0, 900.0]}}
+
+
+def test_a_combination_invalid_at_some_points_gives_failure_rows():
+    table = thermoopt.sweep(Scene.from_dict(ALPHA_SWEEP))
+    assert list(table["converged"]) == [True, True, True, False, True, False]
+    assert all("invalid scene" in m and "alpha (T - t_ref)" in m for m in np.asarray(table["message"])[[3, 5]])
+
+
+def test_a_grid_without_a_valid_point_is_refused(tmp_path, capsys):
+    data = dict(ALPHA_SWEEP, sweep={"chain.alpha": [2e-3, 3e-3], "load.t_hot": [900.0, 1000.0]})
+    with pytest.raises(InvalidScene, match="no point of the grid is a valid scene"):
+        thermoopt.sweep(Scene.from_dict(data))
+
+
+def test_a_value_out_of_its_own_range_still_stops_the_sweep():
+    data = dict(ALPHA_SWEEP, sweep={"load.strain": [0.01, 1.5]})
+    with pytest.raises(InvalidScene, match="load.strain"):
+        thermoopt.sweep(Scene.from_dict(data))
+
+
+# ---------------------------------------------------------------- 8. bounded work
+def _scene_file(tmp_path, sweep: str = "", name: str = "s.toml") -> str:
+    p = tmp_path / name
+    p.write_text('[chain]\nn = 5\nradius = 1e-3\nmaterial = "SS304"\n[load]\nstrain = 0.01\n'
+                 't_cold = 300.0\nt_hot = 600.0\n' + sweep)
+    return str(p)
+
+
+def test_a_huge_range_is_refused_before_it_is_built(tmp_path, capsys):
+    f = _scene_file(tmp_path, '[sweep]\n"load.strain" = { start = 0.001, stop = 0.1, num = 1e9 }\n')
+    code, out, err = run_cli(["sweep", f, "--out", str(tmp_path / "r.csv")], capsys)
+    one_line_error(code, err, "1,000,000,000", "--max-points")
+    assert not list(tmp_path.glob("r.csv*"))
+
+
+def test_a_huge_product_is_refused_and_the_bound_can_be_raised(tmp_path, capsys):
+    f = _scene_file(tmp_path, '[sweep]\n"load.strain" = { start = 0.001, stop = 0.01, num = 30 }\n'
+                              '"load.t_hot" = { start = 400.0, stop = 900.0, num = 20 }\n')
+    code, out, err = run_cli(["sweep", f, "--max-points", "500"], capsys)
+    one_line_error(code, err, "30 x 20 = 600", "500")
+    code, out, err = run_cli(["sweep", f, "--max-points", "600", "--quiet"], capsys)
+    assert code == 0 and out.count("\n") == 601

@@ -25,6 +25,12 @@ class InvalidScene(ThermooptError, ValueError):
         super().__init__(prefix + message)
 
 
+class InvalidCombination(InvalidScene):
+    """Every key is in range, but together they are not a scene (e.g. alpha (T - t_ref) too large,
+    magnitudes beyond double precision, both walls insulating). A sweep reports such a grid point
+    as a failed row instead of refusing the whole grid."""
+
+
 class InvalidData(ThermooptError, ValueError):
     """Measured data given to a fit are malformed or insufficient."""
 

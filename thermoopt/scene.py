@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import InvalidScene
+from .errors import InvalidCombination, InvalidScene
 from .materials import LIBRARY, Material, RANGES, lookup
 
 METHODS = ("auto", "newton", "kinsol", "ipopt", "staggered", "reduced", "scipy")
@@ -336,7 +336,7 @@ class Scene:
             return cls.from_dict(data, source=p)
         except InvalidScene as exc:
             if exc.source is None:
-                raise InvalidScene(exc.detail, key=exc.key, source=p) from None
+                raise type(exc)(exc.detail, key=exc.key, source=p) from None
             raise
 
     @classmethod
@@ -363,7 +363,7 @@ class Scene:
             return cls._build(data, source)
         except InvalidScene as exc:
             if exc.source is None and source is not None:
-                raise InvalidScene(exc.detail, key=exc.key, source=source) from None
+                raise type(exc)(exc.detail, key=exc.key, source=source) from None
             raise
 
     @classmethod
@@ -418,7 +418,7 @@ class Scene:
         h_hot = _h_value(load["h_hot"], "load.h_hot") if "h_hot" in load else h_wall
         if h_cold == 0 and h_hot == 0:
             which = "load.h_wall" if "h_cold" not in load and "h_hot" not in load else "load.h_cold, load.h_hot"
-            raise InvalidScene(f"{which}: both walls are insulating (h = 0), so the temperatures are undetermined; "
+            raise InvalidCombination(f"{which}: both walls are insulating (h = 0), so the temperatures are undetermined; "
                                "allowed: h > 0 at one wall at least", key="load.h_wall")
         _check_thermal_change(arrays["alpha"], t_cold, t_hot, t_ref, "alpha" in chain)
 
@@ -531,7 +531,7 @@ def _check_thermal_change(alpha: np.ndarray, t_cold: float, t_hot: float, t_ref:
     i = int(np.argmax(change))
     if not change[i] < MAX_THERMAL_CHANGE:
         key = "chain.alpha" if override else "chain.material"
-        raise InvalidScene(
+        raise InvalidCombination(
             f"particle {i + 1}: alpha (T - t_ref) reaches {change[i]:.3g} (alpha = {alpha[i]:g} 1/K, walls at "
             f"{t_cold:g} and {t_hot:g} K, t_ref = {t_ref:g} K), so a radius would change by more than half; "
             f"allowed: |alpha (T - t_ref)| < {MAX_THERMAL_CHANGE} for T between the wall temperatures", key=key)
@@ -571,7 +571,7 @@ def _check_magnitudes(scene: Scene) -> None:
     else:
         inputs = f"chain.radius {_span(scene.radius)} m, chain.E {_span(scene.E)} Pa, load.strain {scene.strain:g}"
         key = "chain.E" if not 1e-100 < float(scene.E.min()) <= float(scene.E.max()) < 1e100 else "chain.radius"
-    raise InvalidScene(f"the scene's magnitudes are beyond double precision: its characteristic {what} (from "
+    raise InvalidCombination(f"the scene's magnitudes are beyond double precision: its characteristic {what} (from "
                        f"{inputs}) falls outside {lo:g}..{hi:g}; allowed: values of physical size", key=key)
 
 

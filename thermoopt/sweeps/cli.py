@@ -7,6 +7,7 @@ import sys
 from ..errors import InvalidScene
 from .distributed import require_dask
 from .formats import FORMATS
+from .grid import MAX_POINTS
 from .plan import CHUNK
 from .runner import SweepInterrupted, sweep
 
@@ -29,6 +30,8 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, metavar="N", help="threads on this machine (default: its cores)")
     p.add_argument("--chunk", type=int, metavar="N", default=CHUNK,
                    help=f"grid points per chunk, written and fsynced together (default {CHUNK})")
+    p.add_argument("--max-points", type=int, metavar="N", default=MAX_POINTS,
+                   help=f"largest grid accepted (default {MAX_POINTS:,}); a bigger [sweep] is refused before it is built")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
                    help="change a scene key, e.g. --set load.h_wall=1e5 (repeatable)")
     p.set_defaults(func=_handler)
@@ -53,6 +56,7 @@ def _handler(args) -> int:
     try:
         summary = sweep(scene, out=args.out, resume=args.resume, format=args.format, quiet=args.quiet,
                         threads=args.threads, client=client, workers=args.workers, table=False, chunk=args.chunk,
+                        max_points=args.max_points,
                         stream=None if args.out else sys.stdout)
     except SweepInterrupted as exc:
         print(str(exc), file=sys.stderr)

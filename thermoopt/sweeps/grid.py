@@ -6,6 +6,7 @@ fastest (row-major, like ``numpy.ndindex``).
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import numbers
@@ -15,7 +16,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .. import scene as scene_mod
-from ..errors import InvalidScene
+from ..errors import InvalidCombination, InvalidScene
 from ..scene import Scene
 
 #: Keys whose values vary inside one batch, and the parameters (``chain.parameters``) they set.
@@ -26,6 +27,9 @@ VECTOR_KEYS = {
     "chain.radius": ("radius",),
 }
 _H_KEYS = ("load.h_wall", "load.h_cold", "load.h_hot")
+#: Largest grid ``sweep`` accepts (points) unless told otherwise (``max_points=``, ``--max-points``): every
+#: axis is expanded in memory, so a slip such as ``num = 1e9`` is refused before it is built.
+MAX_POINTS = 10_000_000
 _RANGE_KEYS = ("start", "stop", "num", "log")
 
 
@@ -92,8 +96,10 @@ def all_ints(values) -> bool:
     return all(isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)) for v in values)
 
 
-def expand_axis(key: str, spec: Any) -> tuple[tuple, Any]:
-    """The values of one [sweep] entry (a list, or a range table), and its spec as plain data."""
+def expand_axis(key: str, spec: Any, max_points: int = MAX_POINTS) -> tuple[tuple, Any]:
+    """The values of one [sweep] entry (a list, or a range table), and its spec as plain data.
+
+    A range of more than ``max_points`` values is refused before it is expanded."""
     where = f"sweep.{key}" if not key.startswith("sweep.") else key
     allowed = "a non-empty list of values, or a table {start, stop, num, log = false}"
     if isinstance(spec, np.ndarray):
@@ -125,6 +131,8 @@ def expand_axis(key: str, spec: Any) -> tuple[tuple, Any]:
             raise InvalidScene(f"[sweep] {key!r}: num = {num!r} is not an integer; allowed: num >= 1",
                                key=f"{where}.num")
         num = int(num)
+        if num > max_points:
+            raise InvalidScene(_too_many(f"[sweep] {key!r}: num = {num:,}", max_points), key=f"{where}.num")
         if num < 1:
             raise InvalidScene(f"[sweep] {key!r}: num = {num} is out of range; allowed: num >= 1 (points in the range)",
                                key=f"{where}.num")
@@ -159,33 +167,80 @@ def _check_key(key: Any) -> str:
     return key
 
 
-def parse_grid(table: Mapping, base: Scene) -> Grid:
+def _length(spec: Any) -> int | None:
+    """The number of values of a [sweep] entry, or None where it is malformed (``expand_axis`` says why)."""
+    if isinstance(spec, (list, tuple, np.ndarray)):
+        return len(spec)
+    n = spec.get("num") if isinstance(spec, Mapping) else None
+    if isinstance(n, numbers.Real) and not isinstance(n, (bool, np.bool_)) and math.isfinite(n) \
+            and float(n).is_integer() and n >= 1:
+        return int(n)
+    return None
+
+
+def _too_many(what: str, max_points: int) -> str:
+    return (f"{what} points, more than the bound of {max_points:,} grid points; allowed: up to {max_points:,} "
+            "(raise it with --max-points N, or max_points= in Python)")
+
+
+def parse_grid(table: Mapping, base: Scene, max_points: int = MAX_POINTS) -> Grid:
     """Validate a [sweep] table against ``base`` and expand it into a Grid.
 
     Raises InvalidScene (naming the key) for an unknown key, an empty list, a
-    range with num < 1 or a log range through zero, and for a value that is
-    out of range for its key.
+    range with num < 1 or a log range through zero, for a value that is out
+    of range for its key, for more than ``max_points`` points in all (before
+    they are built), and when no probed point of the grid is a valid
+    scene. A value that is only invalid together with others (e.g. a large
+    chain.alpha at a high load.t_hot) is left to its points: failed rows.
     """
     if not isinstance(table, Mapping):
         raise InvalidScene(f"[sweep] must be a table of keys, not {type(table).__name__}", key="sweep")
     if not table:
         raise InvalidScene("the [sweep] table is empty; allowed: dotted scene keys with a list of values or a "
                            "range {start, stop, num, log}", key="sweep")
+    lengths = [_length(spec) for spec in table.values()]  # the grid's size, before any axis is expanded
+    size = int(np.prod([n for n in lengths if n], dtype=object))
+    if size > max_points:
+        shape = " x ".join(str(n or "?") for n in lengths)
+        raise InvalidScene(_too_many(f"the [sweep] grid has {shape} = {size:,}", max_points), key="sweep")
     axes = []
+    probes = []
     for key, spec in table.items():
         key = _check_key(key)
-        values, spec_plain = expand_axis(key, spec)
+        values, spec_plain = expand_axis(key, spec, max_points)
         axes.append(Axis(key=key, values=values, spec=spec_plain))
-        _validate_values(base, axes[-1])
-    return Grid(axes=tuple(axes))
+        probes.append(_validate_values(base, axes[-1]))
+    grid = Grid(axes=tuple(axes))
+    _require_a_valid_point(base, grid, probes)
+    return grid
 
 
-def _validate_values(base: Scene, axis: Axis) -> None:
-    """Each value must be valid for its key in the base scene.
+#: Most grid points tried when looking for one valid point before the sweep starts.
+PROBE_POINTS = 4096
+
+
+def _require_a_valid_point(base: Scene, grid: Grid, probes: list) -> None:
+    """Refuse a grid none of whose probed points is a scene (every combination of each key's probe values,
+    at most PROBE_POINTS of them): such a sweep would be all failed rows."""
+    first = None
+    for combo in itertools.islice(itertools.product(*probes), PROBE_POINTS):
+        try:
+            base.replace(dict(zip(grid.keys, combo)))
+            return
+        except InvalidScene as exc:
+            first = first or exc
+    point = ", ".join(f"{k} = {p[0]!r}" for k, p in zip(grid.keys, probes))
+    raise InvalidScene(f"[sweep] no point of the grid is a valid scene; e.g. at {point}: {first.detail}",
+                       key=first.key or "sweep") from None
+
+
+def _validate_values(base: Scene, axis: Axis) -> list:
+    """Each value must be valid for its key; returns the values probed (for ``_require_a_valid_point``).
 
     Errors that name the swept key are the value's fault and stop the sweep;
-    errors about another key (e.g. both walls insulating only together with
-    some other swept value) are left to the points they concern.
+    errors about another key, and combinations (``InvalidCombination``: e.g.
+    alpha (T - t_ref) too large only together with the base t_hot, or with
+    another swept value) are left to the points they concern.
     """
     nums = axis.numbers
     if nums is not None and len(axis.values) > 64 and axis.key in VECTOR_KEYS:
@@ -204,7 +259,12 @@ def _validate_values(base: Scene, axis: Axis) -> None:
     for v in probe:
         try:
             base.replace({axis.key: v})
+        except InvalidCombination:
+            continue
         except InvalidScene as exc:
             if exc.key is None or exc.key == axis.key or exc.key.startswith(axis.key + "[") \
                     or exc.key.startswith(axis.key + "."):
                 raise InvalidScene(f"[sweep] {exc.detail}", key=axis.key) from None
+    if len(axis.values) > 64 and len(probe) == 2:  # an interval's ends, and a point inside it
+        return probe + [axis.values[len(axis.values) // 2]]
+    return probe[:: max(1, len(probe) // 16)] + probe[-1:] if len(probe) > 16 else probe

@@ -23,7 +23,7 @@ from ..scene import Scene
 from .chunk import Chunk, in_order, ranges as chunk_ranges, run_chunk
 from .distributed import local_cluster, require_dask, run_dask
 from .formats import concat, format_for, make_table, read_csv_columns, read_table, require_format_library
-from .grid import parse_grid
+from .grid import MAX_POINTS, parse_grid
 from .journal import Journal, finish, open_output, record_paths, write_record
 from .plan import CHUNK, Plan
 
@@ -104,7 +104,7 @@ def _run_local(plan: Plan, ranges, threads: int, columns: bool) -> Iterator[Chun
 def sweep(scene: Scene | str | os.PathLike, grid: Mapping | None = None, out: str | os.PathLike | None = None, *,
           resume: bool = False, format: str | None = None, quiet: bool = True, threads: int | None = None,
           client=None, workers: int | None = None, table: bool = True, chunk: int = CHUNK,
-          stream=None):
+          stream=None, max_points: int = MAX_POINTS):
     """Solve ``scene`` at every point of ``grid`` (default: the scene's [sweep] table).
 
     ``out``: file for the rows (CSV; ``format`` or the extension .parquet /
@@ -117,6 +117,7 @@ def sweep(scene: Scene | str | os.PathLike, grid: Mapping | None = None, out: st
     processes. ``quiet``: no progress bar (it is drawn only on a terminal
     anyway). ``chunk``: grid points per chunk. ``stream``: a text file that
     also receives the CSV (the command line's stdout when there is no --out).
+    ``max_points``: the largest grid accepted (default ``grid.MAX_POINTS``).
 
     Returns the table (one row per point: the swept keys, then converged,
     force (N), heat (W), stress (Pa), k_eff (W/(m K)), iterations, residual,
@@ -139,7 +140,9 @@ def sweep(scene: Scene | str | os.PathLike, grid: Mapping | None = None, out: st
     base = scene.without_sweep() if scene.sweep_table is not None else scene
     if isinstance(chunk, bool) or not isinstance(chunk, numbers.Integral) or chunk < 1:
         raise InvalidScene(f"chunk = {chunk!r}; allowed: an integer >= 1 (grid points per chunk)", key="--chunk")
-    grid_obj = parse_grid(table_spec, base)
+    if isinstance(max_points, bool) or not isinstance(max_points, numbers.Integral) or max_points < 1:
+        raise InvalidScene(f"max_points = {max_points!r}; allowed: an integer >= 1", key="--max-points")
+    grid_obj = parse_grid(table_spec, base, int(max_points))
     plan = Plan(base, grid_obj, chunk=int(chunk))
     out = None if out is None else os.fspath(out)
     fmt = format_for(out, format)
