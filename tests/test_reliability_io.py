@@ -183,3 +183,91 @@ def test_a_huge_product_is_refused_and_the_bound_can_be_raised(tmp_path, capsys)
     one_line_error(code, err, "30 x 20 = 600", "500")
     code, out, err = run_cli(["sweep", f, "--max-points", "600", "--quiet"], capsys)
     assert code == 0 and out.count("\n") == 601
+
+
+# ---------------------------------------------------------------- 6. Ctrl-C on sweeps
+# the first 1000 points converge at once; each of the next 1000 has no equilibrium (tens of ms each),
+# so one chunk of them takes far longer than the "few seconds" a Ctrl-C may take
+SLOW_SWEEP = ('[sweep]\n"load.strain" = [0.01, 0.0001]\n"load.t_hot" = { start = 150.0, stop = 160.0, num = 1000 }\n')
+
+
+def _slow_sweep(tmp_path):
+    f = tmp_path / "slow.toml"
+    f.write_text('[chain]\nn = 10\nradius = 1e-3\nmaterial = "SS304"\n[load]\nstrain = 0.001\nt_cold = 300.0\n'
+                 't_hot = 150.0\nh_wall = 1e3\n' + SLOW_SWEEP)
+    out = tmp_path / "s.csv"
+    p = subprocess.Popen([sys.executable, "-m", "thermoopt", "sweep", str(f), "--out", str(out), "--chunk", "1000"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    journal = tmp_path / "s.csv.partial"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # wait until the fast chunk is written and the slow one is under way
+        if journal.exists() and journal.read_bytes().count(b"\n") > 1000:
+            break
+        time.sleep(0.05)
+    else:
+        p.kill()
+        pytest.fail("the sweep wrote no rows")
+    time.sleep(0.5)
+    return p, journal
+
+
+def _rows_are_the_grid_in_order(journal):
+    lines = journal.read_text().splitlines()[1:]
+    t_hot = np.linspace(150.0, 160.0, 1000)
+    for k, line in enumerate(lines):
+        strain, t, *_ = line.split(",")
+        assert float(strain) == [0.01, 0.0001][k // 1000] and float(t) == t_hot[k % 1000]
+    return len(lines)
+
+
+def test_first_ctrl_c_stops_a_slow_sweep_within_seconds_keeping_finished_rows(tmp_path):
+    p, journal = _slow_sweep(tmp_path)
+    before = journal.read_bytes().count(b"\n") - 1
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    try:
+        out, err = p.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        pytest.fail("a first Ctrl-C did not stop the sweep within 20 s")
+    assert time.monotonic() - t0 < 20
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and "continue with --resume" in err
+    rows = _rows_are_the_grid_in_order(journal)
+    assert rows >= before >= 1000  # the slow chunk's finished rows are kept too
+    assert f"after {rows} of 2000 points" in err
+
+
+def test_second_ctrl_c_interrupts_at_once(tmp_path):
+    p, journal = _slow_sweep(tmp_path)
+    p.send_signal(signal.SIGINT)
+    p.send_signal(signal.SIGINT)
+    try:
+        out, err = p.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        pytest.fail("two Ctrl-C did not stop the sweep within 20 s")
+    assert p.returncode == 130, err
+    assert "Traceback" not in err
+    assert _rows_are_the_grid_in_order(journal) >= 1000
+
+
+# ---------------------------------------------------------------- 5. two writers
+def test_a_second_writer_on_a_running_sweep_is_refused(tmp_path):
+    import fcntl
+
+    p, journal = _slow_sweep(tmp_path)
+    try:
+        for extra in (["--resume"], []):
+            q = subprocess.run([sys.executable, "-m", "thermoopt", "sweep", str(tmp_path / "slow.toml"),
+                                "--out", str(tmp_path / "s.csv"), "--chunk", "1000", *extra],
+                               capture_output=True, text=True, timeout=60, cwd=ROOT)
+            assert q.returncode == 2, q.stderr
+            assert len(q.stderr.strip().splitlines()) == 1 and "another thermoopt sweep" in q.stderr
+    finally:
+        p.send_signal(signal.SIGINT)
+        p.communicate(timeout=60)
+    assert p.returncode == 130
+    _rows_are_the_grid_in_order(journal)  # nothing duplicated or interleaved
+    with open(journal, "rb") as fh:  # the lock went with the first writer
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)

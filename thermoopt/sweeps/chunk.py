@@ -36,6 +36,7 @@ class Chunk:
     text: bytes
     columns: dict | None
     ok: np.ndarray  # converged, per row
+    cut: bool = False  # stopped early (Ctrl-C): holds only the rows before ``hi`` of the range asked for
 
 
 def ranges(plan: Plan, start: int) -> list[tuple[int, int]]:
@@ -65,12 +66,19 @@ def in_order(submit: Callable, todo, window: int) -> Iterator:
             f.cancel()
 
 
-def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int = 1) -> Chunk:
+def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int = 1,
+              stop: Callable[[], bool] | None = None) -> Chunk:
     """Solve grid points lo..hi-1 (batched, then one by one for the failures); deterministic.
 
     ``threads``: threads for the mapped CasADi Newton. The rows depend on
-    (plan, lo, hi) only, so local and Dask runs agree exactly.
+    (plan, lo, hi) only, so local and Dask runs agree exactly. ``stop``: when
+    it returns true the chunk ends early with the rows finished so far, in
+    order (``cut``); a point without an equilibrium can take tens of ms, so
+    a chunk of them would otherwise hold a Ctrl-C for minutes.
     """
+    stopped = stop if stop is not None else (lambda: False)
+    if stopped():
+        return _cut(plan, lo, columns)
     from .. import system as casadi_system
     from ..solve import solve as solve_one
 
@@ -91,6 +99,8 @@ def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int =
         inverse, order = np.zeros(m, dtype=np.int64), np.array([0])
     last_varies = len(plan.shape) - 1 not in plan.groups  # warm starts run along the last key
     for g in order:
+        if stopped():
+            return _cut(plan, lo, columns)
         sel = np.flatnonzero(inverse == g)
         gidx = tuple(int(idx[a][sel[0]]) for a in plan.groups)
         gscene = plan.group_scene(gidx)
@@ -143,14 +153,30 @@ def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int =
             out["iterations"][good] = sol.iterations[mine][okm]
             out["residual"][good] = sol.residual[mine][okm]
             retry.extend(rows[~okm].tolist())
+    cut = False
     for j in sorted(retry):
+        if stopped():  # rows before j are final: the batch did them, or they were retried already
+            cut, m = True, j
+            idx, out, hi = tuple(a[:m] for a in idx), {k: v[:m] for k, v in out.items()}, lo + m
+            break
         _solve_alone(plan, int(flat[j]), j, out, solve_one)
     text = plan.format_rows(idx, out)
     cols = None
     if columns:
         cols = {ax.key: plan.axis_column(a, idx[a]) for a, ax in enumerate(plan.grid.axes)}
         cols.update(out)
-    return Chunk(lo=lo, hi=hi, text=text, columns=cols, ok=out["converged"])
+    return Chunk(lo=lo, hi=hi, text=text, columns=cols, ok=out["converged"], cut=cut)
+
+
+def _cut(plan: Plan, lo: int, columns: bool) -> Chunk:
+    """An empty chunk that stopped before its first row."""
+    cols = None
+    if columns:
+        cols = {ax.key: plan.axis_column(a, np.zeros(0, dtype=np.int64)) for a, ax in enumerate(plan.grid.axes)}
+        cols.update({"converged": np.zeros(0, dtype=bool), "message": np.zeros(0, dtype=object),
+                     "iterations": np.zeros(0, dtype=np.int64)})
+        cols.update({k: np.zeros(0) for k in ("force", "heat", "stress", "k_eff", "residual")})
+    return Chunk(lo=lo, hi=lo, text=b"", columns=cols, ok=np.zeros(0, dtype=bool), cut=True)
 
 
 def _seed_of(flat: np.ndarray, n_last: int) -> np.ndarray:

@@ -9,6 +9,7 @@ the journal's last whole row, and refuses a journal of a different sweep.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 
@@ -152,8 +153,47 @@ def finish(journal: str, out: str, fmt: str, plan: Plan) -> None:
     os.unlink(journal)
 
 
-def open_output(plan: Plan, out: str, fmt: str, journal: str, record: str, resume: bool) -> tuple[int, bool]:
-    """(first point to solve, already complete) for ``out``; creates a fresh journal where starting anew."""
+def _lock(fd: int, journal: str) -> None:
+    """Hold an advisory lock on the journal for as long as ``fd`` is open: one writer per sweep output."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise SweepFileError(f"{journal} is being written by another thermoopt sweep (it holds the journal's lock); "
+                             "refusing a second writer: wait for it, or stop it and --resume", key="--out") from None
+    except OSError:  # a file system without locks (some network mounts): go on unlocked
+        pass
+
+
+def _locked_journal(journal: str) -> int | None:
+    """A locked descriptor of an existing journal (None if there is none)."""
+    try:
+        fd = os.open(journal, os.O_RDONLY)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise SweepFileError(f"cannot open {journal}: {exc.strerror or exc}", key="--out") from None
+    _lock(fd, journal)
+    return fd
+
+
+def open_output(plan: Plan, out: str, fmt: str, journal: str, record: str, resume: bool) -> tuple[int, bool, int | None]:
+    """(first point to solve, already complete, lock) for ``out``; creates a fresh journal where starting anew.
+
+    ``lock`` is a descriptor holding the journal's advisory lock (close it when the sweep ends); a
+    journal that another sweep holds is refused (SweepFileError), so two writers never share one output.
+    """
+    lock = _locked_journal(journal)
+    try:
+        start, done, lock = _open_output(plan, out, fmt, journal, record, resume, lock)
+    except BaseException:
+        if lock is not None:
+            os.close(lock)
+        raise
+    return start, done, lock
+
+
+def _open_output(plan, out, fmt, journal, record, resume, lock):
     have_record, have_journal = os.path.exists(record), os.path.exists(journal)
     if resume and have_record:
         rec = _read_record(record)
@@ -162,20 +202,20 @@ def open_output(plan: Plan, out: str, fmt: str, journal: str, record: str, resum
             raise SweepFileError(f"{out} is from a different sweep ({why}); refusing to resume it: delete {out}, "
                                  f"{journal} and {record}, or choose another --out", key="--resume")
         if rec.get("complete") and os.path.exists(out) and not have_journal:
-            return plan.size, True
+            return plan.size, True, lock
         if have_journal:
             rows = _count_rows(journal, plan)
             if rows == plan.size:
                 finish(journal, out, fmt, plan)
                 write_record(record, plan, fmt, complete=True)
-                return plan.size, True
+                return plan.size, True, lock
             if rec.get("format") != fmt:
                 write_record(record, plan, fmt, complete=False)
-            return rows, False
+            return rows, False, lock
         if os.path.exists(out) and fmt == "csv" and _count_rows(out, plan) == plan.size:
             # stopped between the rename and the record's update
             write_record(record, plan, fmt, complete=True)
-            return plan.size, True
+            return plan.size, True, lock
         raise SweepFileError(f"{record} records an unfinished sweep but its journal {journal} is missing; "
                              f"delete {record} to start again", key="--resume")
     if resume and (have_journal or os.path.exists(out)):
@@ -188,10 +228,19 @@ def open_output(plan: Plan, out: str, fmt: str, journal: str, record: str, resum
             rows = str(_count_rows(journal, plan))
         raise SweepFileError(f"{journal} holds an unfinished sweep ({rows} rows); continue it with --resume, or "
                              "delete it to start again", key="--out")
-    # a fresh start: the journal first, then the record that names it
+    # a fresh start: the journal first (created here, so no other sweep holds it), then the record that names it
+    try:
+        fd = os.open(journal, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except FileExistsError:
+        raise SweepFileError(f"{journal} was just created by another thermoopt sweep; refusing a second writer",
+                             key="--out") from None
+    except OSError as exc:
+        raise SweepFileError(f"cannot write {journal}: {exc.strerror or exc}", key="--out") from None
+    _lock(fd, journal)
     try:
         Journal(journal, fresh_header=plan.header).close()
         write_record(record, plan, fmt, complete=False)
     except OSError as exc:
+        os.close(fd)
         raise SweepFileError(f"cannot write {journal}: {exc.strerror or exc}", key="--out") from None
-    return 0, False
+    return 0, False, fd

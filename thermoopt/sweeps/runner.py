@@ -2,8 +2,9 @@
 
 Chunks are solved ``threads`` at a time (numpy and CasADi release the GIL),
 or on a Dask cluster, and their rows written in grid order to the journal
-(and to ``stream``). The first Ctrl-C (or SIGTERM) stops after the chunk in
-hand, whose rows are safe; a second one interrupts at once.
+(and to ``stream``). The first Ctrl-C (or SIGTERM) stops the chunks in hand
+at their next point (on Dask: after the chunks in hand) and writes every row
+finished before it; a second one interrupts at once.
 """
 from __future__ import annotations
 
@@ -47,6 +48,9 @@ class _StopFlag:
             raise KeyboardInterrupt
         self.stop = True
 
+    def __call__(self) -> bool:
+        return self.stop
+
     def __exit__(self, *exc):
         for sig, old in self._old.items():
             signal.signal(sig, old)
@@ -86,17 +90,19 @@ def _casadi_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _run_local(plan: Plan, ranges, threads: int, columns: bool) -> Iterator[Chunk]:
-    """Chunks in order, ``threads`` at a time (numpy and CasADi release the GIL in their loops)."""
+def _run_local(plan: Plan, ranges, threads: int, columns: bool, stop=None) -> Iterator[Chunk]:
+    """Chunks in order, ``threads`` at a time (numpy and CasADi release the GIL in their loops);
+    ``stop()`` true makes the chunks in hand end at their next point (``Chunk.cut``)."""
     if threads <= 1 or len(ranges) <= 1:
         for lo, hi in ranges:
-            yield run_chunk(plan, lo, hi, columns, threads=_casadi_threads())
+            yield run_chunk(plan, lo, hi, columns, threads=_casadi_threads(), stop=stop)
         return
     from concurrent.futures import ThreadPoolExecutor
 
     pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="thermoopt-sweep")
     try:
-        yield from in_order(lambda lo, hi: pool.submit(run_chunk, plan, lo, hi, columns, 1), ranges, 2 * threads)
+        yield from in_order(lambda lo, hi: pool.submit(run_chunk, plan, lo, hi, columns, 1, stop), ranges,
+                            2 * threads)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -163,61 +169,64 @@ def sweep(scene: Scene | str | os.PathLike, grid: Mapping | None = None, out: st
     if client is not None:
         require_dask("client")
 
-    start, journal_path, record_path = 0, None, None
-    prior: list[dict] = []
-    if out is not None:
-        journal_path, record_path = record_paths(out)
-        start, done = open_output(plan, out, fmt, journal_path, record_path, resume)
-        if done:
-            summary = SweepSummary(plan.size, 0, plan.size, 0, 0, time.perf_counter() - t0, out)
-            return read_table(out) if table else summary
-        if table and start:
-            with open(journal_path, newline="", encoding="utf-8") as fh:
-                prior.append(read_csv_columns(fh, limit=start)[1])
+    with contextlib.ExitStack() as closing:
+        start, journal_path, record_path = 0, None, None
+        prior: list[dict] = []
+        if out is not None:
+            journal_path, record_path = record_paths(out)
+            start, done, lock = open_output(plan, out, fmt, journal_path, record_path, resume)
+            if lock is not None:  # held until the sweep ends: a second writer is refused
+                closing.callback(os.close, lock)
+            if done:
+                summary = SweepSummary(plan.size, 0, plan.size, 0, 0, time.perf_counter() - t0, out)
+                return read_table(out) if table else summary
+            if table and start:
+                with open(journal_path, newline="", encoding="utf-8") as fh:
+                    prior.append(read_csv_columns(fh, limit=start)[1])
 
-    sink = Journal(journal_path) if journal_path else None
-    text_out = stream
-    if text_out is not None and start == 0:
-        text_out.write(plan.header)
-    parts: list[dict] = prior
-    written, converged = 0, 0
-    todo = chunk_ranges(plan, start)
-    try:
-        with _StopFlag() as flag, Progress(plan.size - start, "sweep", quiet=quiet) as bar, \
-                contextlib.ExitStack() as stack:
-            if workers is not None:
-                client = stack.enter_context(local_cluster(int(workers)))
-            chunks = run_dask(plan, todo, client, table) if client is not None else \
-                _run_local(plan, todo, int(threads), table)
-            stack.callback(getattr(chunks, "close", lambda: None))
-            for ch in chunks:
-                text, skip = ch.text, max(0, start - ch.lo)
-                if skip:  # resuming mid-chunk: the first rows are already in the file
-                    text = b"".join(text.splitlines(keepends=True)[skip:])
-                if sink is not None:
-                    sink.write(text)
-                if text_out is not None:
-                    text_out.write(text.decode("utf-8"))
-                    text_out.flush()
-                n = ch.hi - ch.lo - skip
-                written += n
-                converged += int(ch.ok[skip:].sum())
-                if table and ch.columns is not None:
-                    parts.append({k: v[skip:] for k, v in ch.columns.items()})
-                bar.update(n)
-                if flag.stop:
-                    raise SweepInterrupted(start + written, plan.size, journal_path)
-    except KeyboardInterrupt as exc:
+        sink = Journal(journal_path) if journal_path else None
+        text_out = stream
+        if text_out is not None and start == 0:
+            text_out.write(plan.header)
+        parts: list[dict] = prior
+        written, converged = 0, 0
+        todo = chunk_ranges(plan, start)
+        try:
+            with _StopFlag() as flag, Progress(plan.size - start, "sweep", quiet=quiet) as bar, \
+                    contextlib.ExitStack() as stack:
+                if workers is not None:
+                    client = stack.enter_context(local_cluster(int(workers)))
+                chunks = run_dask(plan, todo, client, table) if client is not None else \
+                    _run_local(plan, todo, int(threads), table, stop=flag)
+                stack.callback(getattr(chunks, "close", lambda: None))
+                for ch in chunks:
+                    text, skip = ch.text, max(0, start - ch.lo)
+                    if skip:  # resuming mid-chunk: the first rows are already in the file
+                        text = b"".join(text.splitlines(keepends=True)[skip:])
+                    if sink is not None:
+                        sink.write(text)
+                    if text_out is not None:
+                        text_out.write(text.decode("utf-8"))
+                        text_out.flush()
+                    n = max(0, ch.hi - ch.lo - skip)
+                    written += n
+                    converged += int(ch.ok[skip:].sum())
+                    if table and ch.columns is not None:
+                        parts.append({k: v[skip:] for k, v in ch.columns.items()})
+                    bar.update(n)
+                    if getattr(ch, "cut", False) or (flag.stop and client is not None):
+                        raise SweepInterrupted(start + written, plan.size, journal_path)
+        except KeyboardInterrupt as exc:
+            if sink is not None:
+                sink.close()
+            if isinstance(exc, SweepInterrupted):
+                raise
+            raise SweepInterrupted(start + written, plan.size, journal_path) from None
         if sink is not None:
             sink.close()
-        if isinstance(exc, SweepInterrupted):
-            raise
-        raise SweepInterrupted(start + written, plan.size, journal_path) from None
-    if sink is not None:
-        sink.close()
-        finish(journal_path, out, fmt, plan)
-        write_record(record_path, plan, fmt, complete=True)
-    seconds = time.perf_counter() - t0
-    if table:
-        return make_table(concat(parts, plan.grid.keys), plan.grid.keys)
-    return SweepSummary(plan.size, written, start, converged, written - converged, seconds, out)
+            finish(journal_path, out, fmt, plan)
+            write_record(record_path, plan, fmt, complete=True)
+        seconds = time.perf_counter() - t0
+        if table:
+            return make_table(concat(parts, plan.grid.keys), plan.grid.keys)
+        return SweepSummary(plan.size, written, start, converged, written - converged, seconds, out)
