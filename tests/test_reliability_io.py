@@ -271,3 +271,79 @@ def test_a_second_writer_on_a_running_sweep_is_refused(tmp_path):
     _rows_are_the_grid_in_order(journal)  # nothing duplicated or interleaved
     with open(journal, "rb") as fh:  # the lock went with the first writer
         fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+# ---------------------------------------------------------------- 8. scene file size, solve --quiet
+def test_a_device_or_fifo_is_not_read_as_a_scene(tmp_path, capsys):
+    fifo = tmp_path / "scene.toml"
+    os.mkfifo(fifo)  # no writer: reading it would block forever
+    for path in ("/dev/zero", str(fifo)):
+        code, out, err = run_cli(["solve", path], capsys)
+        one_line_error(code, err, path, "not a regular file")
+
+
+def test_a_scene_file_above_the_bound_is_refused_unread(tmp_path, capsys, monkeypatch):
+    from thermoopt import scene as scene_mod
+
+    monkeypatch.setattr(scene_mod, "MAX_SCENE_BYTES", 1000)
+    big = tmp_path / "big.toml"
+    big.write_text(Path(QUICK).read_text() + "#" * 2000 + "\n")
+    code, out, err = run_cli(["solve", str(big)], capsys)
+    one_line_error(code, err, "big.toml", "at most 1,000 bytes")
+
+
+def test_solve_quiet_builds_no_json(capsys, monkeypatch):
+    from thermoopt.result import Result
+
+    def no_json(self):
+        raise AssertionError("to_dict called although nothing prints or writes the JSON")
+
+    monkeypatch.setattr(Result, "to_dict", no_json)
+    code, out, err = run_cli(["solve", QUICK, "--quiet"], capsys)
+    assert code == 0 and out == ""
+
+
+# ---------------------------------------------------------------- 9. tracebacks instead of exit 2
+DEEP = "[" * 500 + "]" * 500
+
+
+def test_deeply_nested_toml_is_exit_2(tmp_path, capsys):
+    f = tmp_path / "deep.toml"
+    f.write_text(Path(QUICK).read_text() + f"\n[cma]\nc_sigma = {DEEP}\n")
+    code, out, err = run_cli(["solve", str(f)], capsys)
+    one_line_error(code, err, "deep.toml", "nested")
+    code, out, err = run_cli(["solve", QUICK, "--set", f"cma.c_sigma={DEEP}"], capsys)
+    one_line_error(code, err, "--set", "nested")
+    deep: list = []
+    for _ in range(500):
+        deep = [deep]
+    with pytest.raises(InvalidScene, match="nested more than"):
+        Scene.from_dict({"chain": {"n": 3, "radius": deep, "material": "SS304"},
+                         "load": {"strain": 0.01, "t_cold": 300.0, "t_hot": 600.0}})
+
+
+FIT_SCENE = str(ROOT / "problems" / "fit_example.toml")
+
+
+@pytest.mark.parametrize("rows, words", [
+    ("particle,T\n1,1e300\n5,500\n", ("column T", "1e300")),
+    ("particle,T,sigma_T\n1,400,1e-300\n5,500,1\n", ("column sigma_T", "1e-300")),
+    ("particle,u\n1,1e300\n5,1e-6\n", ("column u", "1e300")),
+    ("particle,u,sigma_u\n1,1e99,1e-99\n5,1e-6,1e-9\n", ("u / sigma_u",)),
+    ("particle,T\n1e23,400\n5,500\n", ("particle '1e23'",)),
+])
+def test_absurd_fit_data_is_exit_2(rows, words, tmp_path, capsys):
+    data = tmp_path / "d.csv"
+    data.write_text(rows)
+    code, out, err = run_cli(["fit", FIT_SCENE, "--data", str(data), "--free", "h_wall", "--json"], capsys)
+    one_line_error(code, err, "d.csv", *words)
+
+
+# ---------------------------------------------------------------- 11. BOM
+def test_a_fit_csv_with_a_bom_is_accepted(tmp_path):
+    from thermoopt.inverse.data import load_data
+
+    f = tmp_path / "excel.csv"
+    f.write_bytes(b"\xef\xbb\xbfparticle,T\r\n1,400\r\n5,500\r\n")
+    m = load_data(f)
+    assert list(m.particle_T) == [1, 5] and list(m.T) == [400.0, 500.0]

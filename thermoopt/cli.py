@@ -13,7 +13,6 @@ import argparse
 import contextlib
 import importlib
 import json
-import math
 import os
 import sys
 import warnings
@@ -129,9 +128,9 @@ def run_solve(args) -> int:
             failure = Result.failure(scene, exc, scene.solve_options["method"], 0.0).to_dict()
             print(json.dumps(failure, indent=2, allow_nan=False))
         raise
-    data = result.to_dict()
-    _require_finite(data)
-    text = json.dumps(data, indent=2, allow_nan=False)
+    _require_finite(_numbers_of(result))
+    # the JSON text of a long chain costs far more than its solve: build it only to print or write it
+    text = json.dumps(result.to_dict(), indent=2, allow_nan=False) if (args.json or args.out) else None
     if args.out:
         _write(args.out, lambda: _write_text(args.out, text + "\n"))
     if args.plot:
@@ -143,9 +142,19 @@ def run_solve(args) -> int:
     elif not args.quiet:
         print(result.summary())
     else:
-        for w in data.get("warnings", []):
+        for w in result.warnings:
             print(f"warning: {w}", file=sys.stderr)
     return 0
+
+
+def _numbers_of(result):
+    """The reported numbers of a PMA or CMA result, as arrays (cheap to check, unlike its JSON)."""
+    import numpy as np
+
+    q = getattr(result, "quantities", None)
+    if q is None:  # a CMA result keeps its numbers as attributes
+        q = {k: getattr(result, k) for k in ("force", "heat", "stress", "k_eff", "T", "u", "u_nd", "x")}
+    return [np.asarray(v, dtype=float) for v in q.values()]
 
 
 def load_scene(path: str, sets: list[str], flags: dict | None = None) -> Scene:
@@ -193,19 +202,11 @@ def _solve_model(scene: Scene, model: str):
     return solve(scene)
 
 
-def _require_finite(data: dict) -> None:
+def _require_finite(arrays: list) -> None:
     """Refuse to report an answer with a NaN or inf anywhere (it would be an unverified state)."""
-    def numbers(obj):
-        if isinstance(obj, dict):
-            for v in obj.values():
-                yield from numbers(v)
-        elif isinstance(obj, (list, tuple)):
-            for v in obj:
-                yield from numbers(v)
-        elif isinstance(obj, float):
-            yield obj
+    import numpy as np
 
-    if not all(math.isfinite(v) for v in numbers(data)):
+    if not all(np.isfinite(a).all() for a in arrays):
         from .errors import ConvergenceError
 
         raise ConvergenceError("the answer contains NaN or inf values; not reported", reason="non-finite")

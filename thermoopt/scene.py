@@ -12,6 +12,7 @@ import math
 import numbers
 import os
 import reprlib
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Mapping
@@ -314,11 +315,7 @@ class Scene:
             raise InvalidScene(f"scene file not found: {p}")
         if os.path.isdir(p):
             raise InvalidScene(f"{p} is a directory, not a scene file")
-        try:
-            with open(p, "rb") as fh:
-                raw = fh.read()
-        except OSError as exc:
-            raise InvalidScene(f"cannot read scene file {p}: {exc.strerror or exc}") from None
+        raw = _read_scene_file(p)
         try:
             text = raw.decode("utf-8-sig")
         except UnicodeDecodeError:
@@ -329,6 +326,9 @@ class Scene:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise InvalidScene(f"TOML syntax error: {exc}", source=p) from None
+        except RecursionError:
+            raise InvalidScene(f"TOML nested too deeply to read; allowed: tables and lists nested at most "
+                               f"{MAX_DEPTH} deep", source=p) from None
         if not data:
             raise InvalidScene("the scene file is empty (only comments); it needs [chain] and [load] tables",
                                source=p)
@@ -347,6 +347,7 @@ class Scene:
         """
         if not isinstance(data, Mapping):
             raise InvalidScene(f"a scene must be a table of tables, not {type(data).__name__}", source=source)
+        _check_depth(data, source)
         data = copy.deepcopy(dict(data))
         for key in data:
             if key not in TOP_LEVEL:
@@ -505,6 +506,51 @@ class Scene:
                 f"T={self.t_cold:g}->{self.t_hot:g} K, h={h(self.h_cold)}/{h(self.h_hot)} W/m2K")
 
 
+#: Largest scene file read (bytes): a chain of 10 million listed radii fits; /dev/zero does not.
+MAX_SCENE_BYTES = 256 * 2**20
+#: Deepest nesting of tables and lists in a scene (a [sweep] range of a per-particle list needs 4).
+MAX_DEPTH = 32
+
+
+def _read_scene_file(p: str) -> bytes:
+    """The bytes of a regular file of at most MAX_SCENE_BYTES; a device, FIFO or socket is refused unread
+    (opened without blocking, so a FIFO with no writer cannot hang us)."""
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise InvalidScene(f"cannot read scene file {p}: {exc.strerror or exc}") from None
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise InvalidScene(f"{p} is not a regular file (a device, FIFO or socket); a scene is a TOML file")
+        if st.st_size > MAX_SCENE_BYTES:
+            raise InvalidScene(f"{p} is {st.st_size:,} bytes; allowed: a scene file of at most "
+                               f"{MAX_SCENE_BYTES:,} bytes")
+        try:
+            raw = fh.read(MAX_SCENE_BYTES + 1)
+        except OSError as exc:
+            raise InvalidScene(f"cannot read scene file {p}: {exc.strerror or exc}") from None
+    if len(raw) > MAX_SCENE_BYTES:  # it grew while we read
+        raise InvalidScene(f"{p} is more than {MAX_SCENE_BYTES:,} bytes; allowed: a scene file of at most "
+                           f"{MAX_SCENE_BYTES:,} bytes")
+    return raw
+
+
+def _check_depth(data: Mapping, source: str | None) -> None:
+    """Refuse nesting deeper than MAX_DEPTH before anything recursive (deepcopy, freezing) meets it."""
+    stack = [(data, 0, "")]
+    while stack:
+        obj, depth, where = stack.pop()
+        if depth > MAX_DEPTH:
+            raise InvalidScene(f"{where or 'the scene'} is nested more than {MAX_DEPTH} deep; allowed: tables and "
+                               f"lists nested at most {MAX_DEPTH} deep", key=where.split("[")[0] or None,
+                               source=source)
+        if isinstance(obj, Mapping):
+            stack.extend((v, depth + 1, f"{where}.{k}" if where else str(k)) for k, v in obj.items())
+        elif isinstance(obj, (list, tuple)):
+            stack.extend((v, depth + 1, f"{where}[{i}]") for i, v in enumerate(obj))
+
+
 def _rebuild(data: dict, source: str | None) -> Scene:
     return Scene.from_dict(data, source=source)
 
@@ -639,3 +685,6 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise InvalidScene(f"--set value {_show(text)} is nested too deeply; allowed: lists and tables nested "
+                           f"at most {MAX_DEPTH} deep") from None

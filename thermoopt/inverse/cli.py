@@ -5,7 +5,7 @@ import os
 
 import numpy as np
 
-from ..errors import InvalidScene
+from ..errors import InvalidData, InvalidScene, ThermooptError
 from .fitting import fit
 from .parameters import FREE_NAMES
 
@@ -72,10 +72,16 @@ def run_fit(args) -> int:
             bounds[name.strip()] = (float(parts[0]), float(parts[1]))
         except ValueError:
             raise InvalidScene(f"--bounds {item!r}: LO and HI must be numbers", key="bounds") from None
-    with np.errstate(all="ignore"):
-        res = fit(scene, args.data, args.free, bounds=bounds, starts=args.starts, formulation=args.formulation,
-                  max_rel_stderr=args.max_rel_stderr)
-    text = res.to_json()
+    try:
+        with np.errstate(all="ignore"):
+            res = fit(scene, args.data, args.free, bounds=bounds, starts=args.starts, formulation=args.formulation,
+                      max_rel_stderr=args.max_rel_stderr)
+        text = res.to_json()
+    except (ArithmeticError, ValueError) as exc:
+        if isinstance(exc, ThermooptError):  # InvalidScene / InvalidData are ValueErrors too, and say why
+            raise
+        raise InvalidData(f"{args.data}: the fit overflowed double precision ({exc}); measured values and "
+                          "standard deviations of physical size are needed") from None
     if args.out:
         res.to_json(args.out)
     print(text if args.json else res.summary())

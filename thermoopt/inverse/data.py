@@ -15,9 +15,12 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..errors import InvalidData
-from ..scene import nearest
+from ..scene import MAX_N, nearest
 
 COLUMNS = ("particle", "u", "T", "sigma_u", "sigma_T")
+#: Measured values and standard deviations must lie within these magnitudes (u may also be 0): beyond
+#: them a weighted residual ((value - model) / sigma)^2 overflows or underflows double precision.
+DATA_BOUNDS = (1e-100, 1e100)
 
 
 @dataclass(frozen=True)
@@ -65,7 +68,7 @@ def load_data(path: str | os.PathLike) -> Measurements:
     if not os.path.isfile(p):
         raise InvalidData(f"data file not found: {p}" if not os.path.isdir(p) else f"{p} is a directory, not a CSV")
     try:
-        with open(p, newline="", encoding="utf-8") as fh:
+        with open(p, newline="", encoding="utf-8-sig") as fh:
             lines = [(i + 1, row) for i, row in enumerate(csv.reader(fh))]
     except UnicodeDecodeError:
         raise InvalidData(f"{p}: not a text (UTF-8) CSV file") from None
@@ -141,6 +144,12 @@ def measurements_from_columns(columns: Mapping[str, Sequence], source: str | Non
                               "empty for 'not measured')")
         if positive and not x > 0:
             raise InvalidData(f"{where}{v!r}: a standard deviation must be > 0")
+        lo, hi = DATA_BOUNDS
+        if key != "particle" and not (lo <= abs(x) <= hi or (x == 0 and key == "u")):
+            raise InvalidData(f"{where}{v!r} is beyond the magnitudes a fit can weigh; allowed: "
+                              f"{lo:g} <= |{key}| <= {hi:g}" + (" (or 0)" if key == "u" else ""))
+        if key == "T" and not x > 0:
+            raise InvalidData(f"{where}{v!r}: a temperature must be > 0 K")
         return x
 
     out = {"u": ([], [], [], []), "T": ([], [], [], [])}
@@ -151,6 +160,9 @@ def measurements_from_columns(columns: Mapping[str, Sequence], source: str | Non
         if not float(part).is_integer():
             raise InvalidData(f"{src}{label} {rows[i]}: particle {cols['particle'][i]!r} is not an integer index "
                               "(1-based)")
+        if abs(part) > MAX_N:  # beyond any scene; smaller indices are checked against the scene's n
+            raise InvalidData(f"{src}{label} {rows[i]}: particle {cols['particle'][i]!r} is outside 1..{MAX_N:,} "
+                              "(indices are 1-based, cold wall first)")
         measured = False
         for val, sig in (("u", "sigma_u"), ("T", "sigma_T")):
             x = number(val, i) if val in cols else None
@@ -162,6 +174,9 @@ def measurements_from_columns(columns: Mapping[str, Sequence], source: str | Non
             if sig in cols and s is None:
                 raise InvalidData(f"{src}{label} {rows[i]}: {val} is given but {sig} is empty (the column is "
                                   "present: give it wherever the value is)")
+            if s is not None and abs(x) / s > DATA_BOUNDS[1]:
+                raise InvalidData(f"{src}{label} {rows[i]}: {val} / {sig} = {abs(x) / s:.3g} is beyond what a fit can "
+                                  f"weigh; allowed: |{val}| / {sig} <= {DATA_BOUNDS[1]:g}")
             measured = True
             idx, vals, sigs, where = out[val]
             idx.append(int(part))
