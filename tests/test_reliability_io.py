@@ -322,6 +322,78 @@ def test_deeply_nested_toml_is_exit_2(tmp_path, capsys):
                          "load": {"strain": 0.01, "t_cold": 300.0, "t_hot": 600.0}})
 
 
+@pytest.mark.parametrize("target", ["DIR", "", "FIFO", "x.xlsx", "missing/x.csv"])
+def test_bad_sweep_outputs_are_refused_before_the_work(target, tmp_path, capsys, monkeypatch):
+    from thermoopt.sweeps import runner
+
+    if target == "DIR":
+        target = str(tmp_path)
+    elif target == "FIFO":
+        target = str(tmp_path / "f.csv")
+        os.mkfifo(target)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(runner, "Plan", None)  # any work at all would fail on this
+    f = _scene_file(tmp_path, '[sweep]\n"load.t_hot" = [400.0, 500.0]\n')
+    code, out, err = run_cli(["sweep", f, "--out", target], capsys)
+    one_line_error(code, err, "--out")
+    if target.endswith("f.csv"):
+        assert Path(target).is_fifo()  # never replaced
+
+
+def test_atomic_write_never_replaces_a_device_node(tmp_path):
+    from thermoopt.io import atomic_write
+
+    fifo = tmp_path / "node"
+    os.mkfifo(fifo)
+    with pytest.raises(OSError):
+        with atomic_write(fifo) as fh:
+            fh.write("x")
+    assert fifo.is_fifo() and os.listdir(tmp_path) == ["node"]
+
+
+def test_an_unknown_extension_is_refused_for_solve_and_fit(tmp_path, capsys):
+    code, out, err = run_cli(["solve", QUICK, "--out", str(tmp_path / "x.xlsx")], capsys)
+    one_line_error(code, err, "x.xlsx", "extension")
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_garbage_scheduler_address_is_exit_2(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    f = _scene_file(tmp_path, '[sweep]\n"load.t_hot" = [400.0, 500.0]\n')
+    code, out, err = run_cli(["sweep", f, "--scheduler", "garbage"], capsys)
+    one_line_error(code, err, "--scheduler")
+
+
+def test_study_out_under_a_file_is_exit_2(tmp_path, capsys):
+    (tmp_path / "afile").write_text("")
+    code, out, err = run_cli(["study", "fig2", "--quick", "--quiet", "--out", str(tmp_path / "afile" / "sub")], capsys)
+    one_line_error(code, err, "afile")
+
+
+def test_study_out_in_a_read_only_directory_is_exit_2(tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        if os.access(ro, os.W_OK):
+            pytest.skip("this user (root) can write a read-only directory")
+        code, out, err = run_cli(["study", "fig2", "--quick", "--quiet", "--out", str(ro)], capsys)
+        one_line_error(code, err, "not writable")
+    finally:
+        ro.chmod(0o755)
+
+
+def test_a_failed_study_write_is_exit_2(tmp_path, capsys, monkeypatch):
+    from thermoopt.studies import _base
+
+    def denied(self, path):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(_base.Study, "write_csv", denied)
+    code, out, err = run_cli(["study", "fig2", "--quick", "--quiet", "--out", str(tmp_path)], capsys)
+    one_line_error(code, err, "fig2.csv", "Permission denied")
+
+
 FIT_SCENE = str(ROOT / "problems" / "fit_example.toml")
 
 
@@ -337,6 +409,38 @@ def test_absurd_fit_data_is_exit_2(rows, words, tmp_path, capsys):
     data.write_text(rows)
     code, out, err = run_cli(["fit", FIT_SCENE, "--data", str(data), "--free", "h_wall", "--json"], capsys)
     one_line_error(code, err, "d.csv", *words)
+
+
+# ---------------------------------------------------------------- 10. temporary files
+def test_sigterm_while_writing_removes_the_temporary_file(tmp_path):
+    target = tmp_path / "out.json"
+    p = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import time
+        from thermoopt.io import atomic_write
+        with atomic_write({str(target)!r}) as fh:
+            fh.write("half")
+            fh.flush()
+            print("writing", flush=True)
+            time.sleep(60)
+        """)], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    assert p.stdout.readline().strip() == "writing"
+    assert [n for n in os.listdir(tmp_path) if n.endswith(".tmp")]
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=30) == -signal.SIGTERM
+    assert os.listdir(tmp_path) == []
+
+
+def test_stale_temporary_files_are_removed_by_the_next_write(tmp_path):
+    from thermoopt.io import STALE_AFTER, atomic_write
+
+    old, fresh = tmp_path / ".out.json.abcd1234.tmp", tmp_path / ".out.json.efgh5678.tmp"
+    old.write_text("left by a SIGKILL")
+    fresh.write_text("a live writer's")
+    then = time.time() - 2 * STALE_AFTER
+    os.utime(old, (then, then))
+    with atomic_write(tmp_path / "out.json") as fh:
+        fh.write("{}")
+    assert sorted(os.listdir(tmp_path)) == [fresh.name, "out.json"]
 
 
 # ---------------------------------------------------------------- 11. BOM

@@ -109,8 +109,8 @@ def _add_solve(sub) -> None:
 def run_solve(args) -> int:
     """Handler of ``thermoopt solve``; raises InvalidScene / NoEquilibrium for main() to report."""
     scene = load_scene(args.scene, args.set, {key: getattr(args, dest) for _, dest, key, _ in SOLVE_FLAGS})
-    for target in (args.out, args.plot):
-        _check_writable(target)
+    _check_writable(args.out, (".json", ""))
+    _check_writable(args.plot)
     if scene.sweep_table:
         print(f"note: {args.scene} has a [sweep] table; solve ignores it and solves the base scene "
               "(run 'thermoopt sweep' for the grid)", file=sys.stderr)
@@ -222,17 +222,15 @@ def quiet_numerics():
         yield
 
 
-def _check_writable(path: str | None) -> None:
-    """Fail before solving when an output file cannot be written."""
-    if not path:
+def _check_writable(path: str | None, extensions: tuple[str, ...] | None = None) -> None:
+    """Fail before solving when an output file cannot be written (or has an unknown extension)."""
+    from .io import output_problem
+
+    if path is None:
         return
-    folder = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise UsageError(f"cannot write {path}: it is a directory")
-    if not os.path.isdir(folder):
-        raise UsageError(f"cannot write {path}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise UsageError(f"cannot write {path}: folder {folder} is not writable")
+    why = output_problem(path, extensions)
+    if why:
+        raise UsageError(f"cannot write {path!r}: {why}")
 
 
 def _write(path: str, action) -> None:

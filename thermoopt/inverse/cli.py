@@ -56,11 +56,12 @@ def add_cli(subparsers) -> None:
 def run_fit(args) -> int:
     """Handler of ``thermoopt fit``: 0 converged, 3 not converged; raises InvalidScene/InvalidData/NoEquilibrium."""
     from ..cli import UsageError, load_scene
+    from ..io import output_problem
 
-    if args.out:  # fail before fitting, not after, when the output cannot be written
-        folder = os.path.dirname(os.path.abspath(args.out))
-        if os.path.isdir(args.out) or not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-            raise UsageError(f"cannot write {args.out}: it is a directory, or its folder is missing or not writable")
+    if args.out is not None:  # fail before fitting, not after, when the output cannot be written
+        why = output_problem(args.out, (".json", ""))
+        if why:
+            raise UsageError(f"cannot write {args.out!r}: {why}")
     scene = load_scene(args.scene, args.set)
     bounds = {}
     for item in args.bounds:

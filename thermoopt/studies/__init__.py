@@ -56,6 +56,8 @@ def _out_dir(out_dir) -> Path:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InvalidScene(f"cannot create the output directory {out}: {exc.strerror}", key="out") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise InvalidScene(f"--out {out}: the directory is not writable", key="out")
     return out
 
 
@@ -72,8 +74,11 @@ def run_study(name: str, out_dir: str | os.PathLike, quick: bool = False, quiet:
     t0 = time.perf_counter()
     study = STUDIES[name][0](scene=scene, quick=quick, quiet=quiet)
     png, csv = out / f"{name}.png", out / f"{name}.csv"
-    study.write_csv(csv)
-    study.save_png(png)
+    for target, write in ((csv, study.write_csv), (png, study.save_png)):
+        try:
+            write(target)
+        except OSError as exc:  # e.g. the directory became read-only, or the disk is full
+            raise InvalidScene(f"cannot write {target}: {exc.strerror or exc}", key="out") from None
     seconds = time.perf_counter() - t0  # solves, figure and files
     return {"name": name, "png": str(png), "csv": str(csv), "rows": len(study.rows), "points": study.points,
             "seconds": seconds, "notes": list(study.notes)}

@@ -51,7 +51,7 @@ def _handler(args) -> int:
         distributed = require_dask("--scheduler")
         try:
             client = distributed.Client(args.scheduler, timeout=30)
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:  # ValueError: a malformed address
             raise InvalidScene(f"--scheduler {args.scheduler}: cannot connect ({exc})", key="--scheduler") from None
     try:
         summary = sweep(scene, out=args.out, resume=args.resume, format=args.format, quiet=args.quiet,

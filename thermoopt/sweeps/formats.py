@@ -23,6 +23,11 @@ FORMATS = ("csv", "parquet", "netcdf")
 UNITS = {"force": "N", "heat": "W", "stress": "Pa", "k_eff": "W/(m K)", "residual": "1"}
 
 
+#: Extensions of --out and the format each means ("" is CSV).
+EXTENSIONS = {".csv": "csv", "": "csv", ".parquet": "parquet", ".pq": "parquet", ".nc": "netcdf", ".nc4": "netcdf",
+              ".cdf": "netcdf"}
+
+
 def format_for(out: str | None, fmt: str | None) -> str:
     """The output format: ``fmt`` if given (checked), else from the extension of ``out`` (default csv)."""
     if fmt is not None:
@@ -30,8 +35,7 @@ def format_for(out: str | None, fmt: str | None) -> str:
             raise InvalidScene(f"format = {fmt!r}; allowed: {', '.join(FORMATS)}", key="--format")
         return fmt
     ext = os.path.splitext(out or "")[1].lower()
-    return {".parquet": "parquet", ".pq": "parquet", ".nc": "netcdf", ".nc4": "netcdf", ".cdf": "netcdf"}.get(ext,
-                                                                                                               "csv")
+    return EXTENSIONS.get(ext, "csv")
 
 
 def require_format_library(fmt: str) -> None:

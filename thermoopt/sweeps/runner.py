@@ -23,9 +23,10 @@ from ..progress import Progress
 from ..scene import Scene
 from .chunk import Chunk, in_order, ranges as chunk_ranges, run_chunk
 from .distributed import local_cluster, require_dask, run_dask
-from .formats import concat, format_for, make_table, read_csv_columns, read_table, require_format_library
+from ..io import output_problem
+from .formats import EXTENSIONS, concat, format_for, make_table, read_csv_columns, read_table, require_format_library
 from .grid import MAX_POINTS, parse_grid
-from .journal import Journal, finish, open_output, record_paths, write_record
+from .journal import Journal, SweepFileError, finish, open_output, record_paths, write_record
 from .plan import CHUNK, Plan
 
 
@@ -107,6 +108,18 @@ def _run_local(plan: Plan, ranges, threads: int, columns: bool, stop=None) -> It
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _check_output(out: str, format: str | None) -> None:
+    """Before any work (a sweep must not compute for an hour and then fail to write): ``out``, its
+    journal and its record must be regular files or not exist, in a writable folder; ``out`` must
+    have a known extension unless ``format`` says what to write."""
+    for path, exts in ((out, tuple(EXTENSIONS) if format is None else None), *((p, None) for p in record_paths(out))):
+        why = output_problem(path, exts)
+        if why:
+            hint = "; or give --format" if exts and "extension" in why else ""
+            where = f"--out {out!r}" + (f": cannot write {path!r}" if path != out else "")
+            raise SweepFileError(f"{where}: {why}{hint}", key="--out")
+
+
 def sweep(scene: Scene | str | os.PathLike, grid: Mapping | None = None, out: str | os.PathLike | None = None, *,
           resume: bool = False, format: str | None = None, quiet: bool = True, threads: int | None = None,
           client=None, workers: int | None = None, table: bool = True, chunk: int = CHUNK,
@@ -137,6 +150,8 @@ def sweep(scene: Scene | str | os.PathLike, grid: Mapping | None = None, out: st
     safely written.
     """
     t0 = time.perf_counter()
+    if out is not None:
+        _check_output(os.fspath(out), format)
     if not isinstance(scene, Scene):
         scene = Scene.from_toml(scene)
     table_spec = scene.sweep_table if grid is None else grid
