@@ -5,6 +5,7 @@ interpreter (threads) or need real signals run a child process.
 """
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
@@ -207,7 +208,7 @@ def _slow_sweep(tmp_path):
     else:
         p.kill()
         pytest.fail("the sweep wrote no rows")
-    time.sleep(0.5)
+    time.sleep(1.5)  # some tens of the slow points are done (they are written only when the chunk ends)
     return p, journal
 
 
@@ -220,36 +221,35 @@ def _rows_are_the_grid_in_order(journal):
     return len(lines)
 
 
-def test_first_ctrl_c_stops_a_slow_sweep_within_seconds_keeping_finished_rows(tmp_path):
-    p, journal = _slow_sweep(tmp_path)
-    before = journal.read_bytes().count(b"\n") - 1
-    t0 = time.monotonic()
-    p.send_signal(signal.SIGINT)
+def _interrupt(p, times: int) -> str:
+    """Send ``times`` SIGINTs at once; the sweep's stderr. The timeout only guards against a hang: the
+    rows written, not the clock, show where it stopped."""
+    for _ in range(times):
+        p.send_signal(signal.SIGINT)
     try:
-        out, err = p.communicate(timeout=20)
+        _, err = p.communicate(timeout=120)
     except subprocess.TimeoutExpired:
         p.kill()
-        pytest.fail("a first Ctrl-C did not stop the sweep within 20 s")
-    assert time.monotonic() - t0 < 20
+        pytest.fail(f"{times} Ctrl-C did not stop the sweep")
     assert p.returncode == 130, err
     assert "Traceback" not in err and "continue with --resume" in err
+    return err
+
+
+def test_first_ctrl_c_stops_a_slow_sweep_mid_chunk_keeping_finished_rows(tmp_path):
+    p, journal = _slow_sweep(tmp_path)
+    before = journal.read_bytes().count(b"\n") - 1
+    err = _interrupt(p, 1)
     rows = _rows_are_the_grid_in_order(journal)
-    assert rows >= before >= 1000  # the slow chunk's finished rows are kept too
+    # stopped inside the slow chunk (before: only after all of it, 2000 rows), its finished rows kept
+    assert before <= rows < 2000 and rows > 1000
     assert f"after {rows} of 2000 points" in err
 
 
 def test_second_ctrl_c_interrupts_at_once(tmp_path):
     p, journal = _slow_sweep(tmp_path)
-    p.send_signal(signal.SIGINT)
-    p.send_signal(signal.SIGINT)
-    try:
-        out, err = p.communicate(timeout=20)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        pytest.fail("two Ctrl-C did not stop the sweep within 20 s")
-    assert p.returncode == 130, err
-    assert "Traceback" not in err
-    assert _rows_are_the_grid_in_order(journal) >= 1000
+    _interrupt(p, 2)
+    assert 1000 <= _rows_are_the_grid_in_order(journal) < 2000
 
 
 # ---------------------------------------------------------------- 5. two writers
@@ -451,3 +451,39 @@ def test_a_fit_csv_with_a_bom_is_accepted(tmp_path):
     f.write_bytes(b"\xef\xbb\xbfparticle,T\r\n1,400\r\n5,500\r\n")
     m = load_data(f)
     assert list(m.particle_T) == [1, 5] and list(m.T) == [400.0, 500.0]
+
+
+# ---------------------------------------------------------------- 14. frozen arrays, progress
+def test_a_frozen_scenes_arrays_cannot_be_made_writable_again():
+    scene = Scene.from_toml(QUICK)
+    for name in ("radius", "E", "nu", "k", "alpha"):
+        with pytest.raises(ValueError):
+            getattr(scene, name).setflags(write=True)
+
+
+def test_no_stale_answer_after_arrays_are_unfrozen_by_hand():
+    scene = Scene.from_toml(QUICK)
+    before = thermoopt.solve(scene).force
+    owner = scene.radius.base  # the private copy: only reachable on purpose
+    owner.setflags(write=True)
+    owner *= 2
+    assert thermoopt.solve(scene).force != pytest.approx(before)
+
+
+def test_progress_is_tqdm():
+    from tqdm import tqdm
+
+    from thermoopt.progress import Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Terminal()
+    with Progress(10, "fig3", stream=term) as bar:
+        bar.update(3)
+    assert isinstance(bar, tqdm) and bar.n == 3 and "fig3" in term.getvalue()
+    quiet = Terminal()
+    with Progress(10, "fig3", quiet=True, stream=quiet) as bar:
+        bar.update(3)
+    assert quiet.getvalue() == ""

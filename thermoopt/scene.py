@@ -247,6 +247,26 @@ class FrozenList(list):
         return _thaw(self)
 
 
+def frozen_array(a: np.ndarray) -> np.ndarray:
+    """A read-only view of a private read-only copy of ``a``: numpy refuses to make a view writable
+    while its base is not, so ``setflags(write=True)`` on a scene's array raises instead of
+    letting the scene (and answers cached for it) change behind its back."""
+    owner = np.array(a, copy=True)
+    owner.setflags(write=False)
+    view = owner.view()
+    view.setflags(write=False)
+    return view
+
+
+def is_frozen(a: np.ndarray) -> bool:
+    """True while neither ``a`` nor any array it is a view of can be written."""
+    while isinstance(a, np.ndarray):
+        if a.flags.writeable:
+            return False
+        a = a.base
+    return True
+
+
 def _freeze(obj: Any) -> Any:
     if isinstance(obj, Mapping):
         return FrozenDict({k: _freeze(v) for k, v in obj.items()})
@@ -434,9 +454,8 @@ class Scene:
             cma["c_sigma"] = _number(cma["c_sigma"], "cma.c_sigma", "'paper', 'derived' or a number > 0",
                                      lambda v: v > 0)
         cma["conductivity"] = _choice(cma["conductivity"], "cma.conductivity", CMA_CONDUCTIVITY)
-        for a in arrays.values():
-            a.setflags(write=False)
-        radius.setflags(write=False)
+        arrays = {f: frozen_array(a) for f, a in arrays.items()}
+        radius = frozen_array(radius)
         frozen = _freeze(data)
         scene = cls(title=title, n=n, radius=radius, material_names=names, strain=strain,
                     t_cold=t_cold, t_hot=t_hot, t_ref=t_ref, h_cold=h_cold, h_hot=h_hot,

@@ -9,11 +9,15 @@ import numpy as np
 from . import backend, chain, methods
 from .errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
 from .result import Result
-from .scene import Scene, validate_solve_options
+from .scene import Scene, is_frozen, validate_solve_options
 
 
 def scene_parameters(scene: Scene) -> dict:
-    """The numeric parameters (with scales) of a scene, computed once per scene object."""
+    """The numeric parameters (with scales) of a scene, computed once per scene object while its
+    arrays stay read-only (a scene whose arrays were unfrozen by hand is never served from the cache)."""
+    arrays = (scene.radius, scene.E, scene.nu, scene.k, scene.alpha)
+    if not all(is_frozen(a) for a in arrays):
+        return chain.parameters(scene, chain.scales_for(scene))
     P = scene.__dict__.get("_parameters")
     if P is None:
         P = chain.parameters(scene, chain.scales_for(scene))
