@@ -192,17 +192,17 @@ def test_a_huge_product_is_refused_and_the_bound_can_be_raised(tmp_path, capsys)
 SLOW_SWEEP = ('[sweep]\n"load.strain" = [0.01, 0.0001]\n"load.t_hot" = { start = 150.0, stop = 160.0, num = 1000 }\n')
 
 
-def _slow_sweep(tmp_path):
+def _slow_sweep(tmp_path, num: int = 1000):
     f = tmp_path / "slow.toml"
     f.write_text('[chain]\nn = 10\nradius = 1e-3\nmaterial = "SS304"\n[load]\nstrain = 0.001\nt_cold = 300.0\n'
-                 't_hot = 150.0\nh_wall = 1e3\n' + SLOW_SWEEP)
+                 't_hot = 150.0\nh_wall = 1e3\n' + SLOW_SWEEP.replace("num = 1000", f"num = {num}"))
     out = tmp_path / "s.csv"
-    p = subprocess.Popen([sys.executable, "-m", "thermoopt", "sweep", str(f), "--out", str(out), "--chunk", "1000"],
+    p = subprocess.Popen([sys.executable, "-m", "thermoopt", "sweep", str(f), "--out", str(out), "--chunk", str(num)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     journal = tmp_path / "s.csv.partial"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:  # wait until the fast chunk is written and the slow one is under way
-        if journal.exists() and journal.read_bytes().count(b"\n") > 1000:
+        if journal.exists() and journal.read_bytes().count(b"\n") > num:
             break
         time.sleep(0.05)
     else:
@@ -244,6 +244,17 @@ def test_first_ctrl_c_stops_a_slow_sweep_mid_chunk_keeping_finished_rows(tmp_pat
     # stopped inside the slow chunk (before: only after all of it, 2000 rows), its finished rows kept
     assert before <= rows < 2000 and rows > 1000
     assert f"after {rows} of 2000 points" in err
+
+
+def test_a_sweep_cut_by_ctrl_c_resumes_to_the_uninterrupted_file(tmp_path):
+    p, journal = _slow_sweep(tmp_path, num=150)
+    _interrupt(p, 1)
+    assert 150 < journal.read_bytes().count(b"\n") - 1 < 300  # cut inside the slow chunk
+    args = [sys.executable, "-m", "thermoopt", "sweep", str(tmp_path / "slow.toml"), "--chunk", "150", "--quiet"]
+    resumed = subprocess.run(args + ["--out", str(tmp_path / "s.csv"), "--resume"], capture_output=True, timeout=300)
+    whole = subprocess.run(args + ["--out", str(tmp_path / "w.csv")], capture_output=True, timeout=300)
+    assert resumed.returncode == whole.returncode == 0
+    assert (tmp_path / "s.csv").read_bytes() == (tmp_path / "w.csv").read_bytes()
 
 
 def test_second_ctrl_c_interrupts_at_once(tmp_path):

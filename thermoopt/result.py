@@ -82,7 +82,7 @@ class Result:
         return cls(scene=scene, converged=False, method=method, model=info.get("model", ""),
                    iterations=int(info.get("iterations", 0) or 0),
                    residual=float(info.get("residual", math.nan) if info.get("residual") is not None else math.nan),
-                   wall_time=wall_time, warnings=[], message=str(error), error=error)
+                   wall_time=wall_time, warnings=list(info.get("backend", [])), message=str(error), error=error)
 
     # ------------------------------------------------------------ output
     def to_dict(self) -> dict:
