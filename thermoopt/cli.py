@@ -13,7 +13,6 @@ import argparse
 import contextlib
 import importlib
 import json
-import math
 import os
 import sys
 import warnings
@@ -107,8 +106,8 @@ def _add_solve(sub) -> None:
 def run_solve(args) -> int:
     """Handler of ``thermoopt solve``; raises InvalidScene / NoEquilibrium for main() to report."""
     scene = load_scene(args.scene, args.set, {key: getattr(args, dest) for _, dest, key, _ in SOLVE_FLAGS})
-    for target in (args.out, args.plot):
-        _check_writable(target)
+    _check_writable(args.out, (".json", ""))
+    _check_writable(args.plot)
     if scene.sweep_table:
         print(f"note: {args.scene} has a [sweep] table; solve ignores it and solves the base scene "
               "(run 'thermoopt sweep' for the grid)", file=sys.stderr)
@@ -126,9 +125,9 @@ def run_solve(args) -> int:
             failure = Result.failure(scene, exc, scene.solve_options["method"], 0.0).to_dict()
             print(json.dumps(failure, indent=2, allow_nan=False))
         raise
-    data = result.to_dict()
-    _require_finite(data)
-    text = json.dumps(data, indent=2, allow_nan=False)
+    _require_finite(_numbers_of(result))
+    # the JSON text of a long chain costs far more than its solve: build it only to print or write it
+    text = json.dumps(result.to_dict(), indent=2, allow_nan=False) if (args.json or args.out) else None
     if args.out:
         _write(args.out, lambda: _write_text(args.out, text + "\n"))
     if args.plot:
@@ -140,9 +139,19 @@ def run_solve(args) -> int:
     elif not args.quiet:
         print(result.summary())
     else:
-        for w in data.get("warnings", []):
+        for w in result.warnings:
             print(f"warning: {w}", file=sys.stderr)
     return 0
+
+
+def _numbers_of(result):
+    """The reported numbers of a PMA or CMA result, as arrays (cheap to check, unlike its JSON)."""
+    import numpy as np
+
+    q = getattr(result, "quantities", None)
+    if q is None:  # a CMA result keeps its numbers as attributes
+        q = {k: getattr(result, k) for k in ("force", "heat", "stress", "k_eff", "T", "u", "u_nd", "x")}
+    return [np.asarray(v, dtype=float) for v in q.values()]
 
 
 def _solve_model(scene: Scene, model: str):
@@ -155,19 +164,11 @@ def _solve_model(scene: Scene, model: str):
     return solve(scene)
 
 
-def _require_finite(data: dict) -> None:
+def _require_finite(arrays: list) -> None:
     """Refuse to report an answer with a NaN or inf anywhere (it would be an unverified state)."""
-    def numbers(obj):
-        if isinstance(obj, dict):
-            for v in obj.values():
-                yield from numbers(v)
-        elif isinstance(obj, (list, tuple)):
-            for v in obj:
-                yield from numbers(v)
-        elif isinstance(obj, float):
-            yield obj
+    import numpy as np
 
-    if not all(math.isfinite(v) for v in numbers(data)):
+    if not all(np.isfinite(a).all() for a in arrays):
         from .errors import ConvergenceError
 
         raise ConvergenceError("the answer contains NaN or inf values; not reported", reason="non-finite")
@@ -183,17 +184,15 @@ def quiet_numerics():
         yield
 
 
-def _check_writable(path: str | None) -> None:
-    """Fail before solving when an output file cannot be written."""
-    if not path:
+def _check_writable(path: str | None, extensions: tuple[str, ...] | None = None) -> None:
+    """Fail before solving when an output file cannot be written (or has an unknown extension)."""
+    from .io import output_problem
+
+    if path is None:
         return
-    folder = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise UsageError(f"cannot write {path}: it is a directory")
-    if not os.path.isdir(folder):
-        raise UsageError(f"cannot write {path}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise UsageError(f"cannot write {path}: folder {folder} is not writable")
+    why = output_problem(path, extensions)
+    if why:
+        raise UsageError(f"cannot write {path!r}: {why}")
 
 
 def _write(path: str, action) -> None:

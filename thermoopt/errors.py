@@ -29,6 +29,12 @@ class UsageError(ThermooptError):
     """A bad command-line argument that is not a scene key (e.g. an unwritable output path): exit 2."""
 
 
+class InvalidCombination(InvalidScene):
+    """Every key is in range, but together they are not a scene (e.g. alpha (T - t_ref) too large,
+    magnitudes beyond double precision, both walls insulating). A sweep reports such a grid point
+    as a failed row instead of refusing the whole grid."""
+
+
 class InvalidData(ThermooptError, ValueError):
     """Measured data given to a fit are malformed or insufficient."""
 

@@ -11,6 +11,7 @@ import math
 import numbers
 import os
 import reprlib
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Mapping
@@ -18,7 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import contacts as contact_laws, registry
-from .errors import InvalidScene
+from .errors import InvalidCombination, InvalidScene
 from .hints import nearest
 from .materials import LIBRARY, Material, RANGES, lookup
 
@@ -234,6 +235,26 @@ class FrozenList(list):
         return _thaw(self)
 
 
+def frozen_array(a: np.ndarray) -> np.ndarray:
+    """A read-only view of a private read-only copy of ``a``: numpy refuses to make a view writable
+    while its base is not, so ``setflags(write=True)`` on a scene's array raises instead of
+    letting the scene (and answers cached for it) change behind its back."""
+    owner = np.array(a, copy=True)
+    owner.setflags(write=False)
+    view = owner.view()
+    view.setflags(write=False)
+    return view
+
+
+def is_frozen(a: np.ndarray) -> bool:
+    """True while neither ``a`` nor any array it is a view of can be written."""
+    while isinstance(a, np.ndarray):
+        if a.flags.writeable:
+            return False
+        a = a.base
+    return True
+
+
 def _freeze(obj: Any) -> Any:
     if isinstance(obj, Mapping):
         return FrozenDict({k: _freeze(v) for k, v in obj.items()})
@@ -304,11 +325,7 @@ class Scene:
             raise InvalidScene(f"scene file not found: {p}")
         if os.path.isdir(p):
             raise InvalidScene(f"{p} is a directory, not a scene file")
-        try:
-            with open(p, "rb") as fh:
-                raw = fh.read()
-        except OSError as exc:
-            raise InvalidScene(f"cannot read scene file {p}: {exc.strerror or exc}") from None
+        raw = _read_scene_file(p)
         try:
             text = raw.decode("utf-8-sig")
         except UnicodeDecodeError:
@@ -319,6 +336,9 @@ class Scene:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise InvalidScene(f"TOML syntax error: {exc}", source=p) from None
+        except RecursionError:
+            raise InvalidScene(f"TOML nested too deeply to read; allowed: tables and lists nested at most "
+                               f"{MAX_DEPTH} deep", source=p) from None
         if not data:
             raise InvalidScene("the scene file is empty (only comments); it needs [chain] and [load] tables",
                                source=p)
@@ -326,7 +346,7 @@ class Scene:
             return cls.from_dict(data, source=p)
         except InvalidScene as exc:
             if exc.source is None:
-                raise InvalidScene(exc.detail, key=exc.key, source=p) from None
+                raise type(exc)(exc.detail, key=exc.key, source=p) from None
             raise
 
     @classmethod
@@ -337,6 +357,7 @@ class Scene:
         """
         if not isinstance(data, Mapping):
             raise InvalidScene(f"a scene must be a table of tables, not {type(data).__name__}", source=source)
+        _check_depth(data, source)
         data = copy.deepcopy(dict(data))
         for key in data:
             if key not in TOP_LEVEL:
@@ -353,7 +374,7 @@ class Scene:
             return cls._build(data, source)
         except InvalidScene as exc:
             if exc.source is None and source is not None:
-                raise InvalidScene(exc.detail, key=exc.key, source=source) from None
+                raise type(exc)(exc.detail, key=exc.key, source=source) from None
             raise
 
     @classmethod
@@ -408,7 +429,7 @@ class Scene:
         h_hot = _h_value(load["h_hot"], "load.h_hot") if "h_hot" in load else h_wall
         if h_cold == 0 and h_hot == 0:
             which = "load.h_wall" if "h_cold" not in load and "h_hot" not in load else "load.h_cold, load.h_hot"
-            raise InvalidScene(f"{which}: both walls are insulating (h = 0), so the temperatures are undetermined; "
+            raise InvalidCombination(f"{which}: both walls are insulating (h = 0), so the temperatures are undetermined; "
                                "allowed: h > 0 at one wall at least", key="load.h_wall")
         _check_thermal_change(arrays["alpha"], t_cold, t_hot, t_ref, "alpha" in chain)
 
@@ -425,9 +446,8 @@ class Scene:
         cma["conductivity"] = _choice(cma["conductivity"], "cma.conductivity", CMA_CONDUCTIVITY)
         contact = _choice(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
                           tuple(contact_laws.LAWS))
-        for a in arrays.values():
-            a.setflags(write=False)
-        radius.setflags(write=False)
+        arrays = {f: frozen_array(a) for f, a in arrays.items()}
+        radius = frozen_array(radius)
         frozen = _freeze(data)
         scene = cls(title=title, n=n, radius=radius, material_names=names, strain=strain,
                     t_cold=t_cold, t_hot=t_hot, t_ref=t_ref, h_cold=h_cold, h_hot=h_hot,
@@ -497,6 +517,51 @@ class Scene:
                 f"T={self.t_cold:g}->{self.t_hot:g} K, h={h(self.h_cold)}/{h(self.h_hot)} W/m2K")
 
 
+#: Largest scene file read (bytes): a chain of 10 million listed radii fits; /dev/zero does not.
+MAX_SCENE_BYTES = 256 * 2**20
+#: Deepest nesting of tables and lists in a scene (a [sweep] range of a per-particle list needs 4).
+MAX_DEPTH = 32
+
+
+def _read_scene_file(p: str) -> bytes:
+    """The bytes of a regular file of at most MAX_SCENE_BYTES; a device, FIFO or socket is refused unread
+    (opened without blocking, so a FIFO with no writer cannot hang us)."""
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise InvalidScene(f"cannot read scene file {p}: {exc.strerror or exc}") from None
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise InvalidScene(f"{p} is not a regular file (a device, FIFO or socket); a scene is a TOML file")
+        if st.st_size > MAX_SCENE_BYTES:
+            raise InvalidScene(f"{p} is {st.st_size:,} bytes; allowed: a scene file of at most "
+                               f"{MAX_SCENE_BYTES:,} bytes")
+        try:
+            raw = fh.read(MAX_SCENE_BYTES + 1)
+        except OSError as exc:
+            raise InvalidScene(f"cannot read scene file {p}: {exc.strerror or exc}") from None
+    if len(raw) > MAX_SCENE_BYTES:  # it grew while we read
+        raise InvalidScene(f"{p} is more than {MAX_SCENE_BYTES:,} bytes; allowed: a scene file of at most "
+                           f"{MAX_SCENE_BYTES:,} bytes")
+    return raw
+
+
+def _check_depth(data: Mapping, source: str | None) -> None:
+    """Refuse nesting deeper than MAX_DEPTH before anything recursive (deepcopy, freezing) meets it."""
+    stack = [(data, 0, "")]
+    while stack:
+        obj, depth, where = stack.pop()
+        if depth > MAX_DEPTH:
+            raise InvalidScene(f"{where or 'the scene'} is nested more than {MAX_DEPTH} deep; allowed: tables and "
+                               f"lists nested at most {MAX_DEPTH} deep", key=where.split("[")[0] or None,
+                               source=source)
+        if isinstance(obj, Mapping):
+            stack.extend((v, depth + 1, f"{where}.{k}" if where else str(k)) for k, v in obj.items())
+        elif isinstance(obj, (list, tuple)):
+            stack.extend((v, depth + 1, f"{where}[{i}]") for i, v in enumerate(obj))
+
+
 def _rebuild(data: dict, source: str | None) -> Scene:
     return Scene.from_dict(data, source=source)
 
@@ -523,7 +588,7 @@ def _check_thermal_change(alpha: np.ndarray, t_cold: float, t_hot: float, t_ref:
     i = int(np.argmax(change))
     if not change[i] < MAX_THERMAL_CHANGE:
         key = "chain.alpha" if override else "chain.material"
-        raise InvalidScene(
+        raise InvalidCombination(
             f"particle {i + 1}: alpha (T - t_ref) reaches {change[i]:.3g} (alpha = {alpha[i]:g} 1/K, walls at "
             f"{t_cold:g} and {t_hot:g} K, t_ref = {t_ref:g} K), so a radius would change by more than half; "
             f"allowed: |alpha (T - t_ref)| < {MAX_THERMAL_CHANGE} for T between the wall temperatures", key=key)
@@ -563,7 +628,7 @@ def _check_magnitudes(scene: Scene) -> None:
     else:
         inputs = f"chain.radius {_span(scene.radius)} m, chain.E {_span(scene.E)} Pa, load.strain {scene.strain:g}"
         key = "chain.E" if not 1e-100 < float(scene.E.min()) <= float(scene.E.max()) < 1e100 else "chain.radius"
-    raise InvalidScene(f"the scene's magnitudes are beyond double precision: its characteristic {what} (from "
+    raise InvalidCombination(f"the scene's magnitudes are beyond double precision: its characteristic {what} (from "
                        f"{inputs}) falls outside {lo:g}..{hi:g}; allowed: values of physical size", key=key)
 
 
@@ -631,3 +696,6 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise InvalidScene(f"--set value {_show(text)} is nested too deeply; allowed: lists and tables nested "
+                           f"at most {MAX_DEPTH} deep") from None

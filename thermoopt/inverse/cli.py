@@ -5,7 +5,8 @@ import os
 
 import numpy as np
 
-from ..errors import InvalidScene, UsageError
+from ..errors import InvalidData, InvalidScene, ThermooptError, UsageError
+from ..io import output_problem
 from ..overrides import load_scene
 from .fitting import fit
 from .parameters import FREE_NAMES
@@ -57,10 +58,10 @@ def add_cli(subparsers) -> None:
 def run_fit(args) -> int:
     """Handler of ``thermoopt fit``: 0 converged, 3 not converged; raises InvalidScene/InvalidData/NoEquilibrium."""
 
-    if args.out:  # fail before fitting, not after, when the output cannot be written
-        folder = os.path.dirname(os.path.abspath(args.out))
-        if os.path.isdir(args.out) or not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-            raise UsageError(f"cannot write {args.out}: it is a directory, or its folder is missing or not writable")
+    if args.out is not None:  # fail before fitting, not after, when the output cannot be written
+        why = output_problem(args.out, (".json", ""))
+        if why:
+            raise UsageError(f"cannot write {args.out!r}: {why}")
     scene = load_scene(args.scene, args.set)
     bounds = {}
     for item in args.bounds:
@@ -72,10 +73,16 @@ def run_fit(args) -> int:
             bounds[name.strip()] = (float(parts[0]), float(parts[1]))
         except ValueError:
             raise InvalidScene(f"--bounds {item!r}: LO and HI must be numbers", key="bounds") from None
-    with np.errstate(all="ignore"):
-        res = fit(scene, args.data, args.free, bounds=bounds, starts=args.starts, formulation=args.formulation,
-                  max_rel_stderr=args.max_rel_stderr)
-    text = res.to_json()
+    try:
+        with np.errstate(all="ignore"):
+            res = fit(scene, args.data, args.free, bounds=bounds, starts=args.starts, formulation=args.formulation,
+                      max_rel_stderr=args.max_rel_stderr)
+        text = res.to_json()
+    except (ArithmeticError, ValueError) as exc:
+        if isinstance(exc, ThermooptError):  # InvalidScene / InvalidData are ValueErrors too, and say why
+            raise
+        raise InvalidData(f"{args.data}: the fit overflowed double precision ({exc}); measured values and "
+                          "standard deviations of physical size are needed") from None
     if args.out:
         res.to_json(args.out)
     print(text if args.json else res.summary())
