@@ -19,6 +19,7 @@ import warnings
 
 from . import __version__
 from .errors import InvalidData, InvalidScene, NoEquilibrium, UsageError
+from .io import require_writable
 from .overrides import load_scene
 from .scene import CONTINUATION, METHODS, Scene
 
@@ -106,8 +107,8 @@ def _add_solve(sub) -> None:
 def run_solve(args) -> int:
     """Handler of ``thermoopt solve``; raises InvalidScene / NoEquilibrium for main() to report."""
     scene = load_scene(args.scene, args.set, {key: getattr(args, dest) for _, dest, key, _ in SOLVE_FLAGS})
-    _check_writable(args.out, (".json", ""))
-    _check_writable(args.plot)
+    require_writable(args.out, (".json", ""))
+    require_writable(args.plot)
     if scene.sweep_table:
         print(f"note: {args.scene} has a [sweep] table; solve ignores it and solves the base scene "
               "(run 'thermoopt sweep' for the grid)", file=sys.stderr)
@@ -182,17 +183,6 @@ def quiet_numerics():
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
         yield
-
-
-def _check_writable(path: str | None, extensions: tuple[str, ...] | None = None) -> None:
-    """Fail before solving when an output file cannot be written (or has an unknown extension)."""
-    from .io import output_problem
-
-    if path is None:
-        return
-    why = output_problem(path, extensions)
-    if why:
-        raise UsageError(f"cannot write {path!r}: {why}")
 
 
 def _write(path: str, action) -> None:

@@ -10,6 +10,17 @@ import threading
 import time
 
 
+def require_writable(path: str | os.PathLike | None, extensions: tuple[str, ...] | None = None) -> None:
+    """Raise UsageError (exit 2) before any work when ``path`` cannot be written (see ``output_problem``)."""
+    from .errors import UsageError
+
+    if path is None:
+        return
+    why = output_problem(path, extensions)
+    if why:
+        raise UsageError(f"cannot write {os.fspath(path)!r}: {why}")
+
+
 def output_problem(path: str | os.PathLike, extensions: tuple[str, ...] | None = None) -> str | None:
     """Why ``path`` cannot be an output file, or None: it must be a regular file or not exist (a device
     node, FIFO or directory is never replaced), in an existing, writable folder, and end in one of

@@ -5,8 +5,8 @@ import os
 
 import numpy as np
 
-from ..errors import InvalidData, InvalidScene, ThermooptError, UsageError
-from ..io import output_problem
+from ..errors import InvalidData, InvalidScene, ThermooptError
+from ..io import require_writable
 from ..overrides import load_scene
 from .fitting import fit
 from .parameters import FREE_NAMES
@@ -58,10 +58,7 @@ def add_cli(subparsers) -> None:
 def run_fit(args) -> int:
     """Handler of ``thermoopt fit``: 0 converged, 3 not converged; raises InvalidScene/InvalidData/NoEquilibrium."""
 
-    if args.out is not None:  # fail before fitting, not after, when the output cannot be written
-        why = output_problem(args.out, (".json", ""))
-        if why:
-            raise UsageError(f"cannot write {args.out!r}: {why}")
+    require_writable(args.out, (".json", ""))  # fail before fitting, not after
     scene = load_scene(args.scene, args.set)
     bounds = {}
     for item in args.bounds:

@@ -39,8 +39,8 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
 
 def run_pack(args) -> int:
     """Handler of ``thermoopt pack``; raises UsageError / InvalidScene for the command line to report."""
-    from ..cli import UsageError, _check_writable
-    from ..errors import InvalidScene
+    from ..errors import InvalidScene, UsageError
+    from ..io import require_writable
     from .random import csv_box, packing_fraction, random_packing, write_csv
 
     def number(flag, text, kind):
@@ -59,7 +59,7 @@ def run_pack(args) -> int:
     dim = number("--dim", args.dim, int)
     if not args.out:
         raise UsageError("--out FILE.csv is required")
-    _check_writable(args.out)
+    require_writable(args.out)
     if n > 100_000:
         raise UsageError(f"--n {n}: at most 100000 spheres (a larger packing takes long; use a DEM code's dump)")
     try:
