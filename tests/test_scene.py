@@ -201,7 +201,7 @@ def test_every_schema_key_is_accepted_somewhere():
               "cma": {"c_sigma": "derived", "conductivity": "chan-tien"},
               "model": {"contact": "Hertz"}}
     for table, keys in SCHEMA.items():
-        if keys is None:
+        if keys is None or table == "packing":  # packing scenes: tests/test_packing_scene.py
             continue
         assert set(values[table]) | ({"materials"} if table == "chain" else set()) == set(keys)
     s = Scene.from_dict(values)

@@ -21,6 +21,7 @@ import numpy as np
 from . import contacts as contact_laws
 from .errors import InvalidScene
 from .materials import LIBRARY, Material, RANGES, lookup
+from .packing.keys import PACKING_KEYS
 
 METHODS = ("auto", "newton", "kinsol", "ipopt", "staggered", "reduced", "scipy")
 CONTINUATION = ("auto", "none", "dT", "strain")
@@ -62,6 +63,7 @@ SCHEMA: dict[str, dict[str, str] | None] = {
         "c_sigma": "stress constant: 'paper' (0.306), 'derived' (1/6) or a number > 0",
         "conductivity": "effective conductivity fit: " + ", ".join(CMA_CONDUCTIVITY),
     },
+    "packing": PACKING_KEYS,  # a packing scene instead of [chain] (thermoopt.packing.scene)
     "sweep": None,
 }
 TOP_LEVEL = {"title"} | set(SCHEMA)
@@ -366,6 +368,10 @@ class Scene:
             if name in data and not isinstance(data[name], Mapping):
                 raise InvalidScene(f"[{name}] must be a table, not {_show(data[name])}", key=name, source=source)
         try:
+            if "packing" in data:
+                from .packing.scene import PackingScene
+
+                return PackingScene._build(data, source)
             return cls._build(data, source)
         except InvalidScene as exc:
             if exc.source is None and source is not None:
@@ -378,7 +384,8 @@ class Scene:
             _check_keys(data.get(name, {}), name)
         for name, keys in REQUIRED.items():
             if name not in data:
-                raise InvalidScene(f"missing table [{name}] (it needs {', '.join(keys)})", key=name)
+                extra = " (or a [packing] table instead)" if name == "chain" else ""
+                raise InvalidScene(f"missing table [{name}] (it needs {', '.join(keys)}){extra}", key=name)
             for key in keys:
                 if key not in data[name]:
                     raise InvalidScene(f"missing required key {name}.{key}: {SCHEMA[name][key]}",
@@ -623,7 +630,7 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
     if table not in SCHEMA or table == "sweep":
         hint = nearest(table, [t for t in SCHEMA if t != "sweep"])
         raise InvalidScene(f"unknown table {table!r} in key {key!r}" + (f"; did you mean '{hint}'?" if hint else "")
-                           + " (allowed: chain, load, solve, model, cma)", key=key)
+                           + " (allowed: chain, packing, load, solve, model, cma)", key=key)
     if name not in SCHEMA[table]:
         exc = _unknown(name, f"[{table}]", SCHEMA[table])
         raise InvalidScene(exc.detail, key=key)
@@ -633,7 +640,7 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
     if table == "load" and name == "h_wall":
         tab.pop("h_cold", None)
         tab.pop("h_hot", None)
-    if table == "chain" and name in ("material", "materials"):
+    if table in ("chain", "packing") and name in ("material", "materials"):
         tab.pop("material", None)
         tab.pop("materials", None)
     tab[name] = value

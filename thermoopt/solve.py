@@ -35,6 +35,10 @@ def solve(scene: Scene, **options) -> Result:
     method fails; with ``on_failure="return"`` both come back as a Result
     with ``converged = False`` and the reason in ``message``.
     """
+    if getattr(scene, "is_packing", False):  # a [packing] scene: the network solver (thermoopt.packing)
+        from .packing.solver import solve_packing
+
+        return solve_packing(scene, **options)
     t0 = time.perf_counter()
     start = options.pop("start", None)
     guess = options.pop("guess", None)

@@ -1,0 +1,479 @@
+"""The network model of a packing (MODEL.md, "Packings"): contacts, residuals and their Jacobian.
+
+State: centres ``x`` (N, 3) in m and temperatures ``T`` (N,) in K. A 2-D
+packing moves in x and z only (``Model.axes``). Contacts are found by a
+KD-tree search (scipy's cKDTree) over explicit periodic images, so boxes
+narrower than two diameters (one sc column in a periodic cell) are exact too.
+
+Pair contact i-j (through the periodic image ``shift`` of j):
+gamma = R_i + R_j - |x_j + shift - x_i|, the force F(gamma) along the unit
+normal n from i to j pushes j by +F n and i by -F n; heat G (T_i - T_j) flows
+from i to j with G = 2 a k*. A wall contact is the sphere and its mirror
+ghost: overlap 2 (R - d), R* = R/2, E* = E_g; the force pushes the sphere off
+the wall; the cold and hot walls conduct (eq. 18 with h_cold, h_hot), side
+walls do not. The contact law is the scene's (``thermoopt.contacts``); this
+module only adds geometry and assembly.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from .. import contacts, laws
+from .geometry import Packing
+
+COLD, HOT, SIDE = -1, -2, -3  # contact codes of INTERFACE.md (contacts.j)
+# wall kinds: (axis, sign of the inward normal, code)
+_WALLS = {"cold": (2, +1, COLD), "hot": (2, -1, HOT), "xlo": (0, +1, SIDE), "xhi": (0, -1, SIDE),
+          "ylo": (1, +1, SIDE), "yhi": (1, -1, SIDE)}
+WALL_KINDS = tuple(_WALLS)
+
+#: Relative step of the central differences for the derivatives a law does not give.
+_REL_STEP = 1e-5
+
+
+@dataclass
+class Model:
+    """The numbers of one packing under one load: per-sphere constants, box, walls and scales.
+
+    ``R_ref``, ``alpha``, ``E``, ``nu``, ``k``: (N,) per sphere. ``H``: the
+    wall gap (1 - strain) H0 (m). ``F_s`` (N), ``Q_s`` (W), ``ell`` (m),
+    ``T_s`` (K): the scales of the residual and the unknowns.
+    """
+
+    packing: Packing
+    law: contacts.ContactLaw
+    strain: float
+    t_cold: float
+    t_hot: float
+    t_ref: float
+    h_cold: float
+    h_hot: float
+    F_s: float = 1.0
+    Q_s: float = 1.0
+    ell: float = 1.0
+    T_s: float = 1.0
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        p = self.packing
+        self.R_ref = p.radii
+        for name in ("alpha", "E", "nu", "k"):
+            setattr(self, name, p.per_particle(name))
+        self.E_g = laws.ghost_modulus(self.E, self.nu)
+        self.H = (1 - self.strain) * p.H0
+        self.axes = (0, 2) if p.dim == 2 else (0, 1, 2)
+        self.periodic_axes = () if not p.periodic else ((0,) if p.dim == 2 else (0, 1))
+        self.box = np.array([p.Lx, p.Ly, self.H])
+        walls = ["cold", "hot"]
+        if not p.periodic:
+            walls += ["xlo", "xhi"] + (["ylo", "yhi"] if p.dim == 3 else [])
+        self.walls = tuple(walls)
+
+    @property
+    def n(self) -> int:
+        return self.packing.n
+
+    @property
+    def dT(self) -> float:
+        return self.t_hot - self.t_cold
+
+    def radii(self, T):
+        """R_i (m) at temperatures T, eq. (8)."""
+        return laws.expanded_radius(self.R_ref, self.alpha, T, self.t_ref)
+
+    def wall_temperature(self, kind: str) -> float:
+        return self.t_cold if kind == "cold" else self.t_hot
+
+    def wall_h(self, kind: str) -> float:
+        return self.h_cold if kind == "cold" else self.h_hot
+
+
+def scales(model: Model) -> Model:
+    """Set the scales: ell the affine overlap, F_s its wall force, Q_s the heat one column carries."""
+    p = model.packing
+    Rm = float(np.mean(p.radii))
+    theta = 0.5 * (model.t_cold + model.t_hot) - model.t_ref
+    eps_s = max(model.strain + float(np.mean(model.alpha)) * theta, model.strain)
+    gamma_s = 2 * Rm * eps_s
+    Eg = float(np.mean(model.E_g))
+    model.F_s = float(laws.hertz_force(Eg, Rm / 2, gamma_s))
+    k = float(np.mean(model.k))
+    a = math.sqrt(gamma_s * Rm / 2)
+    layers = max(p.H0 / (2 * Rm), 1.0)
+    walls = [float(laws.wall_conductance(a, k, h)) for h in (model.h_cold, model.h_hot) if h > 0]
+    resist = (layers - 1) / float(laws.pair_conductance(a, k)) + sum(1 / g for g in walls)
+    model.T_s = max(abs(model.dT), 1.0)
+    model.Q_s = model.T_s / resist
+    model.ell = Rm * eps_s
+    return model
+
+
+# ----------------------------------------------------------------- contact sets
+@dataclass
+class ContactSet:
+    """Candidate contacts: pairs (i, j, periodic shift of j) and wall contacts (sphere, wall kind)."""
+
+    i: np.ndarray
+    j: np.ndarray
+    shift: np.ndarray  # (P, 3) m
+    wall_i: np.ndarray
+    wall_kind: np.ndarray  # (W,) index into Model.walls
+
+    @property
+    def n_pairs(self) -> int:
+        return len(self.i)
+
+    def keys(self, model: Model) -> set:
+        """Hashable identities of the contacts (pairs with their image), to compare two sets."""
+        img = np.round(self.shift / np.where(model.box > 0, model.box, 1)).astype(int)
+        pairs = set(zip(self.i.tolist(), self.j.tolist(), *img.T.tolist()))
+        return pairs | {("w", int(a), int(b)) for a, b in zip(self.wall_i, self.wall_kind)}
+
+    def restrict(self, keep: np.ndarray) -> "ContactSet":
+        """The contacts among the spheres where ``keep`` (N,) is True."""
+        mp = keep[self.i] & keep[self.j]
+        mw = keep[self.wall_i]
+        return ContactSet(self.i[mp], self.j[mp], self.shift[mp], self.wall_i[mw], self.wall_kind[mw])
+
+
+def _images(model: Model, cutoff: float) -> list[np.ndarray]:
+    """Periodic image shifts s (m) with s != 0 taken once per +-s pair, reaching up to ``cutoff``."""
+    reach = [math.ceil(cutoff / model.box[a]) if a in model.periodic_axes else 0 for a in (0, 1)]
+    out = []
+    for ix in range(-reach[0], reach[0] + 1):
+        for iy in range(-reach[1], reach[1] + 1):
+            if (ix, iy) > (0, 0):  # lexicographic half: one of each +-s
+                out.append(np.array([ix * model.box[0], iy * model.box[1], 0.0]))
+    return out
+
+
+def search(model: Model, x: np.ndarray, T: np.ndarray, margin: float = 0.0,
+           active: np.ndarray | None = None) -> ContactSet:
+    """Every pair and wall contact with gamma > -margin (m) at (x, T), by KD-tree over periodic images.
+
+    ``active`` (N,) restricts the search to those spheres. A sphere may touch
+    its own periodic image (i == j, shift != 0).
+    """
+    R = model.radii(T)
+    idx = np.arange(model.n) if active is None else np.flatnonzero(active)
+    xa, Ra = np.array(x[idx], dtype=float), R[idx]
+    for a in model.periodic_axes:  # wrap into the cell so images are exact multiples of the period
+        xa[:, a] = np.mod(xa[:, a], model.box[a])
+    cutoff = 2 * float(Ra.max()) + margin if len(idx) else 0.0
+    tree = cKDTree(xa)
+    I, J, S = [], [], []
+    if len(idx):
+        pr = tree.query_pairs(cutoff, output_type="ndarray")
+        I.append(pr[:, 0]), J.append(pr[:, 1]), S.append(np.zeros((len(pr), 3)))
+        for s in _images(model, cutoff):
+            # pairs (i, j) with |x_j + s - x_i| < cutoff: tree of shifted points against the original
+            other = cKDTree(xa + s)
+            m = tree.sparse_distance_matrix(other, cutoff, output_type="ndarray")
+            if len(m):
+                I.append(m["i"]), J.append(m["j"]), S.append(np.tile(s, (len(m), 1)))
+    i = np.concatenate(I).astype(int) if I else np.zeros(0, int)
+    j = np.concatenate(J).astype(int) if J else np.zeros(0, int)
+    shift = np.concatenate(S) if S else np.zeros((0, 3))
+    # shifts refer to the wrapped coordinates; refer them to the unwrapped x
+    d = xa - x[idx]
+    shift = shift + d[j] - d[i]
+    gi, gj = idx[i], idx[j]
+    dist = np.linalg.norm(x[gj] + shift - x[gi], axis=1)
+    keep = R[gi] + R[gj] - dist > -margin
+    wi, wk = [], []
+    for w, kind in enumerate(model.walls):
+        gap = wall_distance(model, kind, x[idx])
+        hit = idx[2 * (Ra - gap) > -2 * margin]
+        wi.append(hit), wk.append(np.full(len(hit), w))
+    return ContactSet(gi[keep], gj[keep], shift[keep], np.concatenate(wi).astype(int),
+                      np.concatenate(wk).astype(int))
+
+
+def wall_distance(model: Model, kind: str, x: np.ndarray) -> np.ndarray:
+    """Distance d (m) of centres x to wall ``kind`` (positive inside the box)."""
+    axis, sign, _ = _WALLS[kind]
+    return x[:, axis] if sign > 0 else model.box[axis] - x[:, axis]
+
+
+# ----------------------------------------------------------------- the laws at the contacts
+def _derivative(f, x, rel=_REL_STEP):
+    """d f / d x by a central difference of relative step ``rel`` (0 where x = 0)."""
+    h = rel * np.abs(x)
+    safe = np.where(h > 0, h, 1.0)
+    return np.where(h > 0, (f(x + safe) - f(x - safe)) / (2 * safe), 0.0)
+
+
+def law_at(law, gamma, R_star, E_star, conductance, derivatives: bool):
+    """F (N), a (m), G (W/K), energy (J) of each contact and, with ``derivatives``, dF/dgamma,
+    dF/dR*, dG/dgamma, dG/dR*. ``conductance(a)`` gives G from the contact radius.
+
+    The law gives F, a, its energy and dF/dgamma; the rest are central
+    differences (relative error ~1e-10: Newton's Jacobian, never the residual).
+    """
+    c = {"E_star": E_star, "R_star": R_star}
+    F = law.force(gamma, c)
+    closed = gamma > 0
+    a = law.radius(gamma, c)
+    G = np.where(closed, conductance(a), 0.0)
+    out = {"F": F, "a": np.where(closed, a, 0.0), "G": G, "energy": law.energy(gamma, c)}
+    if derivatives:
+        out["dF_dg"] = law.stiffness(gamma, c)
+        out["dF_dR"] = _derivative(lambda r: law.force(gamma, {"E_star": E_star, "R_star": r}), R_star)
+        g_pos = np.where(closed, gamma, 0.0)
+        out["dG_dg"] = np.where(closed, _derivative(
+            lambda g: conductance(law.radius(g, c)), g_pos), 0.0)
+        out["dG_dR"] = np.where(closed, _derivative(
+            lambda r: conductance(law.radius(gamma, {"E_star": E_star, "R_star": r})), R_star), 0.0)
+    return out
+
+
+def _pair_modulus(model: Model, i, j):
+    key = ("E*", i.tobytes(), j.tobytes())
+    hit = model._cache.get("pair_modulus")
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    E_star = laws.effective_modulus(model.E[i], model.nu[i], model.E[j], model.nu[j])
+    k_star = laws.harmonic_conductivity(model.k[i], model.k[j])
+    model._cache["pair_modulus"] = (key, (E_star, k_star))
+    return E_star, k_star
+
+
+@dataclass
+class Evaluation:
+    """Contact quantities and residuals at one state.
+
+    Pairs: ``gamma``, ``a``, ``F``, ``G``, ``Q`` (W, i -> j), ``n`` (P, 3),
+    ``dist``, ``branch`` (x_j + shift - x_i, m). Walls: ``w_gamma`` (ghost
+    overlap 2 (R - d)), ``w_a``, ``w_F``, ``w_Q`` (W, sphere -> wall),
+    ``w_normal`` (inward, (W, 3)). ``force`` (N, 3): net force on each sphere;
+    ``heat`` (N,): net heat inflow (W). ``energy``: elastic energy (J).
+    """
+
+    cs: ContactSet
+    x: np.ndarray
+    T: np.ndarray
+    R: np.ndarray
+    data: dict
+
+    def __getattr__(self, name):
+        d = self.__dict__.get("data", {})
+        if name in d:
+            return d[name]
+        raise AttributeError(name)
+
+
+def evaluate(model: Model, cs: ContactSet, x: np.ndarray, T: np.ndarray, derivatives: bool = False) -> Evaluation:
+    """Every contact's overlap, force and heat flow, the per-sphere residuals, and (``derivatives``)
+    the pieces of the Jacobian (``jacobian`` assembles them)."""
+    law = model.law
+    R = model.radii(T)
+    dRdT = model.R_ref * model.alpha
+    i, j = cs.i, cs.j
+    branch = x[j] + cs.shift - x[i]
+    dist = np.sqrt(np.einsum("ij,ij->i", branch, branch))
+    n = branch / np.where(dist > 0, dist, 1.0)[:, None]
+    gamma = R[i] + R[j] - dist
+    R_star = laws.effective_radius(R[i], R[j])
+    E_star, k_star = _pair_modulus(model, i, j)
+    pl = law_at(law, gamma, R_star, E_star, lambda a: laws.pair_conductance(a, k_star), derivatives)
+    Q = pl["G"] * (T[i] - T[j])
+    N = model.n
+    force = np.zeros((N, 3))
+    heat = np.zeros(N)
+    f = pl["F"][:, None] * n
+    for ax in range(3):
+        force[:, ax] -= np.bincount(i, f[:, ax], N)
+        force[:, ax] += np.bincount(j, f[:, ax], N)
+    heat -= np.bincount(i, Q, N)
+    heat += np.bincount(j, Q, N)
+    data = {"gamma": gamma, "a": pl["a"], "F": pl["F"], "G": pl["G"], "Q": Q, "n": n, "dist": dist,
+            "branch": branch, "R_star": R_star}
+    energy = float(np.sum(pl["energy"]))
+    # walls: sphere and mirror ghost
+    wi = cs.wall_i
+    kinds = np.asarray(model.walls, dtype=object)[cs.wall_kind] if len(wi) else np.zeros(0, dtype=object)
+    w_gamma = np.zeros(len(wi))
+    w_normal = np.zeros((len(wi), 3))
+    w_Tw = np.zeros(len(wi))
+    wl = {key: np.zeros(len(wi)) for key in ("F", "a", "G", "energy", "dF_dg", "dF_dR", "dG_dg", "dG_dR")}
+    for w, kind in enumerate(model.walls):
+        sel = np.flatnonzero(cs.wall_kind == w)
+        if not len(sel):
+            continue
+        s = wi[sel]
+        axis, sign, code = _WALLS[kind]
+        d = wall_distance(model, kind, x[s])
+        g = 2 * (R[s] - d)
+        if code == SIDE:
+            cond = lambda a: 0.0 * a
+        else:
+            k_s, h = model.k[s], model.wall_h(kind)
+            cond = lambda a, k_s=k_s, h=h: laws.wall_conductance(a, k_s, h)
+            w_Tw[sel] = model.wall_temperature(kind)
+        out = law_at(law, g, R[s] / 2, model.E_g[s], cond, derivatives)
+        for key in wl:
+            if key in out:
+                wl[key][sel] = out[key]
+        w_gamma[sel] = g
+        w_normal[sel, axis] = sign
+    conducting = np.array([_WALLS[kd][2] != SIDE for kd in kinds], dtype=bool) if len(wi) else np.zeros(0, bool)
+    w_Q = np.where(conducting, wl["G"] * (T[wi] - w_Tw), 0.0)
+    wf = wl["F"][:, None] * w_normal
+    for ax in range(3):
+        force[:, ax] += np.bincount(wi, wf[:, ax], N)
+    heat -= np.bincount(wi, w_Q, N)
+    energy += 0.5 * float(np.sum(wl["energy"]))  # the wall moves by d while the ghost pair closes by 2d
+    data.update(w_gamma=w_gamma, w_a=wl["a"], w_F=wl["F"], w_G=wl["G"], w_Q=w_Q, w_normal=w_normal,
+                w_Tw=w_Tw, w_conducting=conducting, force=force, heat=heat, energy=energy)
+    if derivatives:
+        data.update({f"p_{k}": pl[k] for k in ("dF_dg", "dF_dR", "dG_dg", "dG_dR")})
+        data.update({f"w_{k}": wl[k] for k in ("dF_dg", "dF_dR", "dG_dg", "dG_dR")})
+        data["dRdT"] = dRdT
+    return Evaluation(cs=cs, x=x, T=T, R=R, data=data)
+
+
+# ----------------------------------------------------------------- Jacobians
+def dof_layout(model: Model, active: np.ndarray):
+    """Unknown numbering: per active sphere its moving coordinates, then its temperature.
+
+    Returns (pos, tem): ``pos`` (N, 3) the index of each coordinate (-1 where
+    fixed: inactive spheres, y of a 2-D packing), ``tem`` (N,) the index of T.
+    """
+    d = len(model.axes)
+    act = np.flatnonzero(active)
+    pos = -np.ones((model.n, 3), dtype=int)
+    tem = -np.ones(model.n, dtype=int)
+    base = np.arange(len(act)) * (d + 1)
+    for k, ax in enumerate(model.axes):
+        pos[act, ax] = base + k
+    tem[act] = base + d
+    return pos, tem
+
+
+class _Triplets:
+    """COO triplets, dropping entries whose row or column is not an unknown (-1)."""
+
+    def __init__(self):
+        self.r, self.c, self.v = [], [], []
+
+    def add(self, rows, cols, vals):
+        rows, cols, vals = np.broadcast_arrays(rows, cols, vals)
+        m = (rows >= 0) & (cols >= 0)
+        self.r.append(rows[m]), self.c.append(cols[m]), self.v.append(vals[m])
+
+    def matrix(self, size: int) -> sp.csc_matrix:
+        if not self.r:
+            return sp.csc_matrix((size, size))
+        return sp.csc_matrix((np.concatenate(self.v), (np.concatenate(self.r), np.concatenate(self.c))),
+                             shape=(size, size))
+
+
+def pair_stiffness(ev: Evaluation):
+    """(P, 3, 3) K = k_n n n^T - F/d (I - n n^T): the Hessian of a pair's energy in its branch vector."""
+    n = ev.n
+    nn = n[:, :, None] * n[:, None, :]
+    geo = (ev.F / np.where(ev.dist > 0, ev.dist, 1.0))[:, None, None]
+    return ev.p_dF_dg[:, None, None] * nn - geo * (np.eye(3)[None] - nn)
+
+
+def jacobian(model: Model, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, size: int,
+             temperatures: bool = True, geometric: bool = True) -> sp.csc_matrix:
+    """d(residual)/d(unknowns) in SI units: rows [force on each coordinate, heat into each sphere].
+
+    The row of coordinate a of sphere p is ``pos[p, a]``, that of its heat
+    ``tem[p]``; columns likewise. ``temperatures=False`` gives the mechanical
+    block only (rows and columns of positions). ``geometric=False`` drops
+    the -F/d (I - n n^T) term (a positive semi-definite stiffness).
+    """
+    tr = _Triplets()
+    i, j = ev.cs.i, ev.cs.j
+    K = pair_stiffness(ev) if geometric else ev.p_dF_dg[:, None, None] * (ev.n[:, :, None] * ev.n[:, None, :])
+    # force on j = F n; d/dx_j = -K, d/dx_i = +K; force on i the negative
+    for a in range(3):
+        for b in range(3):
+            kab = K[:, a, b]
+            tr.add(pos[j, a], pos[j, b], -kab)
+            tr.add(pos[j, a], pos[i, b], kab)
+            tr.add(pos[i, a], pos[i, b], -kab)
+            tr.add(pos[i, a], pos[j, b], kab)
+    wi, wn = ev.cs.wall_i, ev.w_normal
+    # wall: force F e, gamma = 2 (R - d), d(d)/dx = e  ->  d(F e)/dx = -2 k_n e e^T
+    for a in range(3):
+        tr.add(pos[wi, a], pos[wi, a], -2 * ev.w_dF_dg * wn[:, a] ** 2)
+    if temperatures:
+        dRdT = ev.dRdT
+        R, Rs = ev.R, ev.R_star
+        # pair: dF/dR_i = dF/dgamma + dF/dR* dR*/dR_i, with dR*/dR_i = (R*/R_i)^2
+        dFi = (ev.p_dF_dg + ev.p_dF_dR * (Rs / R[i]) ** 2) * dRdT[i]
+        dFj = (ev.p_dF_dg + ev.p_dF_dR * (Rs / R[j]) ** 2) * dRdT[j]
+        dGi = (ev.p_dG_dg + ev.p_dG_dR * (Rs / R[i]) ** 2) * dRdT[i]
+        dGj = (ev.p_dG_dg + ev.p_dG_dR * (Rs / R[j]) ** 2) * dRdT[j]
+        for a in range(3):
+            na = ev.n[:, a]
+            tr.add(pos[j, a], tem[i], na * dFi)
+            tr.add(pos[j, a], tem[j], na * dFj)
+            tr.add(pos[i, a], tem[i], -na * dFi)
+            tr.add(pos[i, a], tem[j], -na * dFj)
+        dT = ev.T[i] - ev.T[j]
+        dQi = ev.G + dT * dGi  # Q = G (T_i - T_j), i -> j
+        dQj = -ev.G + dT * dGj
+        tr.add(tem[j], tem[i], dQi)
+        tr.add(tem[j], tem[j], dQj)
+        tr.add(tem[i], tem[i], -dQi)
+        tr.add(tem[i], tem[j], -dQj)
+        for a in range(3):
+            # dQ/dx_j = dG/dgamma (T_i - T_j) (-n), dQ/dx_i the negative
+            dqa = -dT * ev.p_dG_dg * ev.n[:, a]
+            tr.add(tem[j], pos[j, a], dqa)
+            tr.add(tem[j], pos[i, a], -dqa)
+            tr.add(tem[i], pos[j, a], -dqa)
+            tr.add(tem[i], pos[i, a], dqa)
+        # walls: d gamma/dT = 2 dR/dT, R* = R/2 so dR*/dT = dR/dT / 2
+        wdF = (2 * ev.w_dF_dg + 0.5 * ev.w_dF_dR) * dRdT[wi]
+        wdG = (2 * ev.w_dG_dg + 0.5 * ev.w_dG_dR) * dRdT[wi]
+        for a in range(3):
+            tr.add(pos[wi, a], tem[wi], wn[:, a] * wdF)
+        cond = ev.w_conducting
+        dTw = ev.T[wi] - ev.w_Tw
+        tr.add(tem[wi], tem[wi], np.where(cond, -(ev.w_G + dTw * wdG), 0.0))
+        for a in range(3):
+            # Q_w = G (T - T_w) out of the sphere; dG/dx = dG/dgamma * (-2 e)
+            tr.add(tem[wi], pos[wi, a], np.where(cond, 2 * dTw * ev.w_dG_dg * wn[:, a], 0.0))
+    return tr.matrix(size)
+
+
+def gather(model: Model, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, size: int) -> np.ndarray:
+    """The residual vector in the unknowns' numbering: force components, then heat inflow, per sphere."""
+    r = np.zeros(size)
+    m = pos >= 0
+    r[pos[m]] = ev.force[m]
+    mt = tem >= 0
+    r[tem[mt]] = ev.heat[mt]
+    return r
+
+
+def scatter(model: Model, z: np.ndarray, pos: np.ndarray, tem: np.ndarray, x0: np.ndarray, T0: np.ndarray):
+    """Positions (m) and temperatures (K) from scaled unknowns z (ell and T_s units) about (x0, T0)."""
+    x = np.array(x0, dtype=float)
+    T = np.array(T0, dtype=float)
+    m = pos >= 0
+    x[m] = x0[m] + model.ell * z[pos[m]]
+    mt = tem >= 0
+    T[mt] = T0[mt] + model.T_s * z[tem[mt]]
+    return x, T
+
+
+def unknown_scales(model: Model, pos: np.ndarray, tem: np.ndarray, size: int):
+    """(column scale, row scale) vectors: ell and T_s per unknown, 1/F_s and 1/Q_s per equation."""
+    col = np.empty(size)
+    row = np.empty(size)
+    col[pos[pos >= 0]] = model.ell
+    row[pos[pos >= 0]] = 1 / model.F_s
+    col[tem[tem >= 0]] = model.T_s
+    row[tem[tem >= 0]] = 1 / model.Q_s
+    return col, row

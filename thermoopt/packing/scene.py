@@ -1,0 +1,290 @@
+"""Packing scenes: a validated, frozen ``[packing]`` table with its ``[load]``, ``[solve]`` and ``[model]``.
+
+``thermoopt.Scene.from_toml`` / ``from_dict`` return a ``PackingScene`` for a
+scene with a ``[packing]`` table (INTERFACE.md, "Packings"); ``[load]``,
+``[solve]`` and ``[model]`` mean what they mean for chains, with ``strain``
+compressing the packing's reference height H0. Every bad key raises
+``InvalidScene`` naming the key and its allowed range.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+
+from .. import contacts as contact_laws
+from .. import scene as chain_scene
+from ..errors import InvalidScene
+from ..materials import Material
+from .geometry import SIDES, Packing
+from .keys import LATTICES, LATTICES_2D, PACKING_KEYS
+from .lattices import lattice
+
+#: Methods of the packing solver ([solve] method).
+PACKING_METHODS = ("auto", "newton", "staggered")
+#: Largest packing accepted (memory of the contact search and the sparse factorisation).
+MAX_SPHERES = 2_000_000
+_LIMIT_CELLS = 100_000
+
+
+@dataclass(frozen=True, eq=False)
+class PackingScene:
+    """A validated packing between two walls, its load and how to solve it; frozen.
+
+    ``packing``: the geometry at t_ref (``thermoopt.packing.Packing``);
+    ``strain`` compresses its H0; ``t_cold``, ``t_hot``, ``t_ref`` (K);
+    ``h_cold``, ``h_hot`` (W/(m^2 K), inf for a perfect wall); ``contact``:
+    the contact law's name. ``spec``: the validated ``[packing]`` keys (for
+    the chain reduction of ``auto``); ``data``: the tables as given.
+    """
+
+    title: str
+    packing: Packing
+    strain: float
+    t_cold: float
+    t_hot: float
+    t_ref: float
+    h_cold: float
+    h_hot: float
+    solve_options: Mapping = field(repr=False)
+    spec: Mapping = field(repr=False)
+    data: Mapping = field(repr=False)
+    source: str | None = field(default=None, repr=False)
+    contact: str = contact_laws.DEFAULT
+    sweep_table: Mapping | None = field(default=None, repr=False)
+    cma_options: Mapping = field(default_factory=dict, repr=False)
+
+    is_packing = True
+
+    @property
+    def n(self) -> int:
+        """Number of spheres."""
+        return self.packing.n
+
+    @property
+    def dT(self) -> float:
+        """t_hot - t_cold (K)."""
+        return self.t_hot - self.t_cold
+
+    @property
+    def H(self) -> float:
+        """Wall gap (1 - strain) H0 (m)."""
+        return (1 - self.strain) * self.packing.H0
+
+    @classmethod
+    def from_dict(cls, data: Mapping, source: str | None = None) -> "PackingScene":
+        """Validate a packing scene (the TOML's tables); use ``thermoopt.Scene.from_dict`` for any scene."""
+        return chain_scene.Scene.from_dict(data, source=source)
+
+    @classmethod
+    def from_packing(cls, packing: Packing, load: Mapping, solve: Mapping | None = None,
+                     model: Mapping | None = None, title: str = "") -> "PackingScene":
+        """A scene of a ready-made ``Packing`` (e.g. a random packing) with [load], [solve], [model] tables.
+
+        ``replace`` keeps the packing and re-validates the changed tables.
+        """
+        if not isinstance(packing, Packing):
+            raise InvalidScene(f"from_packing needs a thermoopt.packing.Packing, not {type(packing).__name__}",
+                               key="packing")
+        data = {"title": title, "load": dict(load), **({"solve": dict(solve)} if solve else {}),
+                **({"model": dict(model)} if model else {})}
+        return cls._build(data, None, packing=packing)
+
+    @classmethod
+    def _build(cls, data: dict, source: str | None, packing: Packing | None = None) -> "PackingScene":
+        for name in ("load", "solve", "model"):
+            chain_scene._check_keys(data.get(name, {}), name)
+        if "cma" in data:
+            raise InvalidScene("[cma] applies to chains; the continuum model is not defined for packings",
+                               key="cma")
+        if "chain" in data:
+            raise InvalidScene("a scene has [chain] or [packing], not both", key="packing")
+        pk = data.get("packing", {})
+        for key in pk:
+            if key not in PACKING_KEYS:
+                raise chain_scene._unknown(key, "[packing]", list(PACKING_KEYS))
+        if "load" not in data:
+            raise InvalidScene("missing table [load] (it needs strain, t_cold, t_hot)", key="load")
+        for key in ("strain", "t_cold", "t_hot"):
+            if key not in data["load"]:
+                raise InvalidScene(f"missing required key load.{key}: {chain_scene.SCHEMA['load'][key]}",
+                                   key=f"load.{key}")
+        title = data.get("title", "")
+        if not isinstance(title, str):
+            raise InvalidScene(f"title = {chain_scene._show(title)} must be a string", key="title")
+        load = _load(data["load"])
+        solve = dict(chain_scene.SOLVE_DEFAULTS)
+        solve.update(data.get("solve", {}))
+        solve = validate_packing_options(solve, prefix="solve.")
+        contact = chain_scene._choice(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
+                                      tuple(contact_laws.LAWS))
+        packing, spec = (packing, {"sides": packing.sides}) if packing is not None else _packing(pk, source)
+        alpha = packing.per_particle("alpha")
+        chain_scene._check_thermal_change(alpha, load["t_cold"], load["t_hot"], load["t_ref"], False)
+        frozen = chain_scene._freeze(data)
+        return cls(title=title, packing=packing, solve_options=chain_scene._freeze(solve),
+                   spec=chain_scene._freeze(spec), data=frozen, source=source, contact=contact,
+                   sweep_table=frozen.get("sweep"), **load)
+
+    def replace(self, overrides: Mapping[str, Any] | None = None, **dotted: Any) -> "PackingScene":
+        """A new, validated scene with dotted keys changed, e.g. ``{"load.t_hot": 900}``."""
+        changes = dict(overrides or {})
+        changes.update({k.replace("__", "."): v for k, v in dotted.items()})
+        data = chain_scene._thaw(self.data)
+        for key, value in changes.items():
+            chain_scene.set_dotted(data, key, value)
+        if "packing" not in data:  # a scene made from_packing: same spheres, changed tables
+            for name in data:
+                if name not in ("title", "load", "solve", "model"):
+                    raise InvalidScene(f"[{name}] cannot be set on a scene made from a Packing", key=name)
+            return PackingScene._build(data, self.source, packing=self.packing)
+        return chain_scene.Scene.from_dict(data, source=self.source)
+
+    def without_sweep(self) -> "PackingScene":
+        data = {k: v for k, v in chain_scene._thaw(self.data).items() if k != "sweep"}
+        return chain_scene.Scene.from_dict(data, source=self.source)
+
+    def to_dict(self) -> dict:
+        """The scene's tables as given, as plain mutable dicts."""
+        return chain_scene._thaw(self.data)
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __reduce__(self):
+        if "packing" not in self.data:
+            return (_from_packing, (self.packing, self.to_dict()))
+        return (chain_scene._rebuild, (self.to_dict(), self.source))
+
+    def __repr__(self) -> str:
+        return f"PackingScene({self.title!r}: {self.describe()})"
+
+    def describe(self) -> str:
+        """One line: the packing, strain, wall temperatures and coefficients."""
+        p = self.packing
+        h = lambda v: "inf" if math.isinf(v) else f"{v:g}"
+        mats = sorted({m.name for m in p.materials})
+        r = f"R={p.radii[0]:g} m" if np.all(p.radii == p.radii[0]) else f"R={p.radii.min():g}..{p.radii.max():g} m"
+        return (f"{p.dim}-D packing of N={p.n} ({self.spec.get('lattice') or ('file' if 'file' in self.spec else 'given')}; {'/'.join(mats)}), {r}, "
+                f"{p.sides} sides, eps={self.strain:g}, T={self.t_cold:g}->{self.t_hot:g} K, "
+                f"h={h(self.h_cold)}/{h(self.h_hot)} W/m2K")
+
+
+def _from_packing(packing: Packing, data: dict) -> PackingScene:
+    return PackingScene._build(data, None, packing=packing)
+
+
+def validate_packing_options(opts: Mapping, prefix: str = "") -> dict:
+    """[solve] options of a packing: as for chains, with the packing solver's methods."""
+    out = chain_scene.validate_solve_options(opts, prefix=prefix)
+    if out["method"] not in PACKING_METHODS:
+        raise InvalidScene(f"{prefix}method = {out['method']!r} does not solve packings; allowed: "
+                           f"{', '.join(PACKING_METHODS)}", key=prefix + "method")
+    return out
+
+
+def _load(load: Mapping) -> dict:
+    n = chain_scene._number
+    temp = "a temperature > 0 K"
+    t_cold = n(load["t_cold"], "load.t_cold", temp, lambda v: v > 0)
+    out = {
+        "strain": n(load["strain"], "load.strain", "0 < strain < 1", lambda v: 0 < v < 1),
+        "t_cold": t_cold,
+        "t_hot": n(load["t_hot"], "load.t_hot", temp, lambda v: v > 0),
+        "t_ref": n(load.get("t_ref", t_cold), "load.t_ref", temp, lambda v: v > 0),
+    }
+    h_wall = chain_scene._h_value(load.get("h_wall", math.inf), "load.h_wall")
+    out["h_cold"] = chain_scene._h_value(load["h_cold"], "load.h_cold") if "h_cold" in load else h_wall
+    out["h_hot"] = chain_scene._h_value(load["h_hot"], "load.h_hot") if "h_hot" in load else h_wall
+    if out["h_cold"] == 0 and out["h_hot"] == 0:
+        raise InvalidScene("load.h_wall: both walls are insulating (h = 0), so the temperatures are undetermined; "
+                           "allowed: h > 0 at one wall at least", key="load.h_wall")
+    return out
+
+
+def _materials(pk: Mapping) -> list[Material]:
+    if "material" in pk and "materials" in pk:
+        raise InvalidScene("give packing.material or packing.materials, not both", key="packing.materials")
+    if "materials" in pk:
+        spec = pk["materials"]
+        if not isinstance(spec, (list, tuple)) or not spec:
+            raise InvalidScene(f"packing.materials = {chain_scene._show(spec)}; allowed: "
+                               f"{PACKING_KEYS['materials']}", key="packing.materials")
+        return [chain_scene._material(m, f"packing.materials[{i}]") for i, m in enumerate(spec)]
+    if "material" in pk:
+        return [chain_scene._material(pk["material"], "packing.material")]
+    raise InvalidScene(f"missing required key packing.material (or packing.materials): {PACKING_KEYS['material']}",
+                       key="packing.material")
+
+
+def _packing(pk: Mapping, source: str | None) -> tuple[Packing, dict]:
+    """The Packing of a [packing] table and its validated keys."""
+    n = chain_scene._number
+    sides = chain_scene._choice(pk.get("sides", "periodic"), "packing.sides", SIDES)
+    mats = _materials(pk)
+    if ("lattice" in pk) == ("file" in pk):
+        key = "packing.lattice" if "file" not in pk else "packing.file"
+        raise InvalidScene(f"{key}: [packing] needs exactly one of packing.lattice (" + ", ".join(LATTICES)
+                           + ") or packing.file", key=key)
+    if "file" in pk:
+        for key in ("lattice", "cells", "clearance", "radius", "radius_spread", "seed"):
+            if key in pk:
+                raise InvalidScene(f"packing.{key} applies to lattices, not to packing.file", key=f"packing.{key}")
+        return _from_file(pk, mats, sides, source), {"file": pk["file"], "sides": sides}
+    if "box" in pk:
+        raise InvalidScene("packing.box applies to packing.file; a lattice sets its own box", key="packing.box")
+    kind = chain_scene._choice(pk["lattice"], "packing.lattice", LATTICES)
+    dim = 2 if kind in LATTICES_2D else 3
+    if "cells" not in pk:
+        raise InvalidScene(f"missing required key packing.cells: {PACKING_KEYS['cells']}", key="packing.cells")
+    cells = pk["cells"]
+    if not isinstance(cells, (list, tuple)) or len(cells) != dim:
+        raise InvalidScene(f"packing.cells = {chain_scene._show(cells)}; allowed: {dim} integers >= 1 for a "
+                           f"{kind} lattice ({'[nx, nz]' if dim == 2 else '[nx, ny, nz]'})", key="packing.cells")
+    cells = [n(c, "packing.cells", f"{dim} integers, 1 <= each <= {_LIMIT_CELLS:,}",
+               lambda v: 1 <= v <= _LIMIT_CELLS, integer=True) for c in cells]
+    per_cell = {"sc": 1, "square": 1, "bcc": 2, "hex": 2, "fcc": 4}[kind]
+    if math.prod(cells) * per_cell > MAX_SPHERES:
+        raise InvalidScene(f"packing.cells = {cells} gives {math.prod(cells) * per_cell:,} spheres; allowed: at most "
+                           f"{MAX_SPHERES:,}", key="packing.cells")
+    if "radius" not in pk:
+        raise InvalidScene(f"missing required key packing.radius: {PACKING_KEYS['radius']}", key="packing.radius")
+    radius = n(pk["radius"], "packing.radius", "radius > 0 (m)", lambda v: v > 0)
+    clearance = n(pk.get("clearance", 0.0), "packing.clearance", PACKING_KEYS["clearance"], lambda v: v >= 0)
+    spread = n(pk.get("radius_spread", 0.0), "packing.radius_spread", "0 <= radius_spread < 0.5",
+               lambda v: 0 <= v < 0.5)
+    seed = n(pk.get("seed", 0), "packing.seed", "an integer >= 0", lambda v: v >= 0, integer=True)
+    p = lattice(kind, cells, radius, mats, clearance=clearance, sides=sides, radius_spread=spread, seed=seed)
+    spec = {"lattice": kind, "cells": cells, "radius": radius, "clearance": clearance, "sides": sides,
+            "radius_spread": spread, "seed": seed, "n_materials": len(mats)}
+    return p, spec
+
+
+def _from_file(pk: Mapping, mats: list[Material], sides: str, source: str | None) -> Packing:
+    """A packing read by ``thermoopt.packing.files`` (CSV or LAMMPS/LIGGGHTS dump)."""
+    path = pk["file"]
+    if not isinstance(path, str) or not path.strip():
+        raise InvalidScene(f"packing.file = {chain_scene._show(path)}; allowed: {PACKING_KEYS['file']}",
+                           key="packing.file")
+    if source and not os.path.isabs(path):
+        path = os.path.join(os.path.dirname(os.path.abspath(source)), path)
+    try:
+        from . import files
+    except ImportError:
+        raise InvalidScene("packing.file: the packing file readers (thermoopt.packing.files) are not installed",
+                           key="packing.file") from None
+    box = pk.get("box")
+    if box is not None:
+        if not isinstance(box, (list, tuple)) or len(box) != 3:
+            raise InvalidScene(f"packing.box = {chain_scene._show(box)}; allowed: {PACKING_KEYS['box']}",
+                               key="packing.box")
+        box = [n_ for n_ in (chain_scene._number(b, "packing.box", PACKING_KEYS["box"], lambda v: v >= 0)
+                             for b in box)]
+    reader = files.read_dump if not path.lower().endswith(".csv") and hasattr(files, "read_dump") else files.read_csv
+    return reader(path, box=box, materials=mats, sides=sides)

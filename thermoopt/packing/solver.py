@@ -1,0 +1,638 @@
+"""The packing solver: positions and temperatures of every sphere, the contact set, and its checks.
+
+Outline (docs/engine.md, "Packings"):
+
+1. Contact set: a KD-tree search at the current state finds every contact
+   within a margin of closing; the spheres joined to the cold or hot wall by
+   closed contacts are solved, the others (rattlers, floating clusters) are
+   reported and left out. After each solve the search is repeated at the
+   answer, and the solve repeated, until no overlapping pair is missing and
+   the solved set no longer changes.
+2. Inner solve on a fixed candidate set: ``newton`` is Newton on the coupled
+   per-sphere force and heat balance (analytic sparse Jacobian, backtracking
+   line search on the scaled residual); ``staggered`` minimises the elastic
+   energy at frozen temperatures (Newton on the energy with the stiffness
+   k_n n n^T - F/d (I - n n^T), falling back to its positive semi-definite
+   part where the full one gives no descent, and stepping along negative
+   curvature out of saddles), alternates with the heat balance at frozen
+   positions, then polishes with coupled Newton.
+3. Zero modes (periodic sides: rigid lateral translation; columns of an sc
+   lattice with clearance sliding sideways; any frictionless mechanism) make
+   the Jacobian singular. Every linear solve uses J - mu I with mu = 1e-9 of
+   the largest diagonal entry (a proximal, Levenberg-Marquardt-like shift):
+   the step along a zero mode is then (its residual component)/mu = 0, the
+   fixed point (r = 0) is unchanged, and the convergence rate on the other
+   modes is changed by mu / lambda, i.e. not at all.
+4. Stability: the lowest eigenvalue of the stiffness at frozen temperatures
+   must not be negative beyond rounding (zero modes allowed).
+5. Every answer passes ``verify.verify_packing``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from .. import contacts
+from ..errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
+from . import linalg
+from . import network as nw
+
+#: Regularisation of every Newton system, relative to its largest diagonal entry (see the module docstring).
+REGULARISATION = 1e-9
+#: Stability is checked by a sparse eigenvalue solve up to this many unknown coordinates.
+STABILITY_MAX_DOF = 30_000
+#: The inner solves aim this much below tol: the verifier measures residuals against the state's own
+#: (mean) contact forces, which in a disordered packing are below the scale F_s; quadratic convergence
+#: makes the extra digits cost about one iteration.
+TIGHTER = 1e-2
+#: Energy minimisation / heat balance alternations of ``staggered`` before the coupled polish.
+STAGGERED_SWEEPS = 15
+#: Outer passes (search, solve, search again) before giving up on a stable contact set.
+MAX_OUTER = 12
+
+
+@dataclass
+class Answer:
+    """A solved state: centres x (N, 3) m, temperatures T (N,) K (NaN for unsolved spheres),
+    the solved spheres ``active``, and the solve's diagnostics."""
+
+    x: np.ndarray
+    T: np.ndarray
+    active: np.ndarray
+    iterations: int
+    method: str
+    notes: list = field(default_factory=list)
+    min_eigenvalue: float | None = None
+    model_kind: str = "network"
+
+
+def build_model(scene, t_hot: float | None = None, strain: float | None = None) -> nw.Model:
+    """The network model of a packing scene (optionally at another t_hot or strain, for continuation)."""
+    return nw.scales(nw.Model(scene.packing, contacts.get(scene.contact),
+                              scene.strain if strain is None else strain, scene.t_cold,
+                              scene.t_hot if t_hot is None else t_hot, scene.t_ref, scene.h_cold, scene.h_hot))
+
+
+def start_state(model: nw.Model) -> tuple[np.ndarray, np.ndarray]:
+    """The affine compression of the reference centres, temperatures linear in z between the walls."""
+    x = np.array(model.packing.centres, dtype=float)
+    x[:, 2] *= 1 - model.strain
+    T = model.t_cold + model.dT * np.clip(x[:, 2] / model.H, 0, 1)
+    return x, T
+
+
+# ----------------------------------------------------------------- degeneracies
+def grazing_overlap(model: nw.Model, tol: float) -> float:
+    """Overlap (m) below which a contact's force is under the solve's resolution (about 10 tol F_s).
+
+    Such grazing contacts still count as contacts (they are listed, with
+    their force and heat) but join nothing to the load path: a sphere held
+    only by them is a rattler. Without this, a sphere with one contact, whose
+    equilibrium is that contact just opening, would end barely touching and
+    leave its temperature hanging on a vanishing conductance.
+    """
+    return 2 * model.ell * 5 * tol ** (2 / 3)
+
+
+def wall_connected(model: nw.Model, ev: nw.Evaluation, gamma_min: float = 0.0) -> np.ndarray:
+    """(N,) True for spheres that contacts with overlap > ``gamma_min`` join to the cold or hot wall."""
+    N = model.n
+    closed = ev.gamma > gamma_min
+    wclosed = (ev.w_gamma > gamma_min) & ev.w_conducting  # cold and hot walls: the load path's ends
+    wall_node = np.where(np.asarray(model.walls, dtype=object)[ev.cs.wall_kind] == "cold", N, N + 1) \
+        if len(ev.cs.wall_i) else np.zeros(0, int)
+    rows = np.concatenate([ev.cs.i[closed], ev.cs.wall_i[wclosed]])
+    cols = np.concatenate([ev.cs.j[closed], wall_node[wclosed].astype(int)])
+    g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(N + 2, N + 2))
+    _, label = connected_components(g, directed=False)
+    return np.isin(label[:N], [label[N], label[N + 1]])
+
+
+def closed_keys(model: nw.Model, ev: nw.Evaluation, active: np.ndarray) -> set:
+    """The identities of the closed contacts (overlap > 0) among the spheres where ``active``."""
+    cs = ev.cs
+    sel = (ev.gamma > 0) & active[cs.i] & active[cs.j]
+    wsel = (ev.w_gamma > 0) & active[cs.wall_i]
+    sub = nw.ContactSet(cs.i[sel], cs.j[sel], cs.shift[sel], cs.wall_i[wsel], cs.wall_kind[wsel])
+    return sub.keys(model)
+
+
+# ----------------------------------------------------------------- Newton
+class _System:
+    """The scaled residual and Jacobian of one inner solve (fixed candidate contacts and solved spheres)."""
+
+    def __init__(self, model: nw.Model, cs: nw.ContactSet, active: np.ndarray, x0, T0, unknowns: str):
+        self.model, self.cs, self.x0, self.T0 = model, cs, x0, T0
+        pos, tem = nw.dof_layout(model, active)
+        if unknowns == "heat":
+            pos = -np.ones_like(pos)
+        if unknowns == "mechanics":
+            tem = -np.ones_like(tem)
+        # renumber the remaining unknowns contiguously
+        used = np.concatenate([pos[pos >= 0], tem[tem >= 0]])
+        remap = -np.ones(max(int(used.max()) + 1, 1) if len(used) else 1, dtype=int)
+        remap[np.sort(used)] = np.arange(len(used))
+        self.pos = np.where(pos >= 0, remap[np.maximum(pos, 0)], -1)
+        self.tem = np.where(tem >= 0, remap[np.maximum(tem, 0)], -1)
+        self.size = len(used)
+        self.col, self.row = nw.unknown_scales(model, self.pos, self.tem, self.size)
+        self.with_T = unknowns != "mechanics"
+
+    def state(self, z):
+        return nw.scatter(self.model, z, self.pos, self.tem, self.x0, self.T0)
+
+    def residual(self, z, derivatives=False):
+        x, T = self.state(z)
+        ev = nw.evaluate(self.model, self.cs, x, T, derivatives=derivatives)
+        return self.row * nw.gather(self.model, ev, self.pos, self.tem, self.size), ev
+
+    def jacobian(self, ev, geometric=True):
+        J = nw.jacobian(self.model, ev, self.pos, self.tem, self.size, temperatures=self.with_T,
+                        geometric=geometric)
+        return sp.diags(self.row) @ J @ sp.diags(self.col)
+
+
+def _regularised_solve(J: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
+    d = np.abs(J.diagonal())
+    mu = REGULARISATION * (float(d.max()) if len(d) and d.max() > 0 else 1.0)
+    return linalg.factorize(J - mu * sp.identity(J.shape[0], format="csc")).solve(rhs)
+
+
+def _cap(sys: _System, dz: np.ndarray) -> float:
+    """Largest step fraction that moves no centre by more than R/4 and no temperature by more than |dT|/2."""
+    m = sys.model
+    frac = 1.0
+    p = sys.pos[sys.pos >= 0]
+    if len(p):
+        big = float(np.abs(dz[p]).max()) * m.ell
+        limit = 0.25 * float(m.R_ref.min())
+        if big > limit:
+            frac = limit / big
+    t = sys.tem[sys.tem >= 0]
+    if len(t):
+        big = float(np.abs(dz[t]).max()) * m.T_s
+        limit = 0.5 * max(abs(m.dT), 1.0)
+        if big > limit:
+            frac = min(frac, limit / big)
+    return frac
+
+
+def newton(sys: _System, tol: float, max_iter: int, accept: float | None = None) -> tuple[np.ndarray, int, float]:
+    """Newton with backtracking on the scaled residual; returns (z, iterations, max |r|).
+
+    Iterates to ``tol``; a stall (no decrease, or the limit) at a residual
+    within ``accept`` (default tol) still returns. Raises ConvergenceError otherwise.
+    """
+    accept = tol if accept is None else max(accept, tol)
+    z = np.zeros(sys.size)
+    r, ev = sys.residual(z, derivatives=True)
+    norm = float(np.abs(r).max()) if len(r) else 0.0
+    for it in range(1, max_iter + 1):
+        if norm <= tol:
+            return z, it - 1, norm
+        try:
+            dz = _regularised_solve(sys.jacobian(ev), -r)
+        except linalg.SingularMatrix as exc:
+            raise ConvergenceError(f"newton: singular Jacobian ({exc})", reason="singular", iterations=it,
+                                   residual=norm) from None
+        t = _cap(sys, dz)
+        phi = float(r @ r)
+        for _ in range(30):
+            r_new, ev_new = sys.residual(z + t * dz)
+            phi_new = float(r_new @ r_new)
+            if math.isfinite(phi_new) and phi_new <= (1 - 1e-4 * t) * phi:
+                break
+            t *= 0.5
+        else:
+            if norm <= accept:
+                return z, it, norm
+            raise ConvergenceError(f"newton: the line search found no decrease of the residual (at {norm:.3g})",
+                                   reason="line search", iterations=it, residual=norm)
+        z = z + t * dz
+        r = r_new
+        norm = float(np.abs(r).max())
+        if norm > tol:
+            r, ev = sys.residual(z, derivatives=True)
+    if norm <= accept:
+        return z, max_iter, norm
+    raise ConvergenceError(f"newton: no convergence in {max_iter} iterations (residual {norm:.3g} > tol {tol:.3g})",
+                           reason="max_iter", iterations=max_iter, residual=norm)
+
+
+def minimise_energy(sys: _System, tol: float, max_iter: int, escape: bool = True) -> tuple[np.ndarray, int, float]:
+    """Positions minimising the elastic energy at frozen temperatures (``sys`` of mechanics unknowns).
+
+    Newton on the energy: the full stiffness where it gives a descent
+    direction, else its positive semi-definite part k_n n n^T; Armijo
+    backtracking on the energy (on the residual once the energy stops
+    resolving the decrease). With ``escape``, a converged saddle is left
+    along its most negative curvature direction, and minimisation resumes.
+    """
+    z = np.zeros(sys.size)
+    g, ev = sys.residual(z, derivatives=True)  # scaled force = -gradient of the energy
+    it = 0
+    escapes = 0
+    while True:
+        norm = float(np.abs(g).max()) if len(g) else 0.0
+        if norm <= tol:
+            if not escape or escapes >= 5:
+                return z, it, norm
+            lam, v = stiffness_eigen(sys.model, ev, sys)
+            if lam is None or lam >= -1e-8:
+                return z, it, norm
+            # leave the saddle along v: the energy falls to second order either way
+            escapes += 1
+            E0 = ev.energy
+            best = None
+            for s in (1.0, -1.0):
+                for step in (1.0, 0.3, 0.1, 0.03):
+                    zt = z + s * step * v * (0.05 * float(sys.model.R_ref.min()) / sys.model.ell)
+                    gt, evt = sys.residual(zt, derivatives=True)
+                    if evt.energy < E0 and (best is None or evt.energy < best[2].energy):
+                        best = (zt, gt, evt)
+                        break
+            if best is None:
+                return z, it, norm
+            z, g, ev = best
+            continue
+        if it >= max_iter:
+            raise ConvergenceError(f"energy minimisation: no convergence in {max_iter} iterations "
+                                   f"(residual {norm:.3g})", reason="max_iter", iterations=it, residual=norm)
+        it += 1
+        # H = -J (the force Jacobian is minus the energy Hessian); descent direction p: H p = g
+        J = sys.jacobian(ev)
+        try:
+            p = _regularised_solve(-J, g)
+            if not float(g @ p) > 0:
+                raise linalg.SingularMatrix("not a descent direction")
+        except linalg.SingularMatrix:
+            p = _regularised_solve(-sys.jacobian(ev, geometric=False), g)
+        t = _cap(sys, p)
+        E0, phi = ev.energy, float(g @ g)
+        slope = float(g @ p) * sys.model.F_s * sys.model.ell  # -dE/dt at t = 0 (J)
+        for _ in range(30):
+            g_new, ev_new = sys.residual(z + t * p)
+            dE = ev_new.energy - E0
+            resolved = abs(slope * t) > 1e3 * np.finfo(float).eps * max(abs(E0), 1e-300)
+            if (resolved and dE <= -1e-4 * t * slope) or (not resolved and float(g_new @ g_new) < phi):
+                break
+            t *= 0.5
+        else:
+            raise ConvergenceError(f"energy minimisation: the line search stalled (residual {norm:.3g})",
+                                   reason="line search", iterations=it, residual=norm)
+        z = z + t * p
+        g, ev = sys.residual(z, derivatives=True)
+
+
+def stiffness_eigen(model: nw.Model, ev: nw.Evaluation, sys: _System):
+    """(lowest eigenvalue of the scaled stiffness / its largest diagonal, eigenvector), or (None, None)
+    when there are more unknowns than ``STABILITY_MAX_DOF``."""
+    pos = sys.pos
+    size = int(pos.max()) + 1 if (pos >= 0).any() else 0
+    if size == 0 or size > STABILITY_MAX_DOF:
+        return None, None
+    K = -nw.jacobian(model, ev, pos, -np.ones(model.n, int), size, temperatures=False)
+    K = 0.5 * (K + K.T) / model.F_s * model.ell
+    d = float(np.abs(K.diagonal()).max())
+    if d == 0:
+        return None, None
+    geo = ev.F / np.where(ev.dist > 0, ev.dist, 1.0) * model.ell / model.F_s
+    zmax = max(int(np.bincount(np.concatenate([ev.cs.i, ev.cs.j]), minlength=model.n).max()) if len(ev.cs.i) else 1, 1)
+    shift = max(4 * zmax * (float(geo.max()) if len(geo) else 0.0), 1e-6 * d)
+    try:
+        lam, v = linalg.lowest_eigenvalue(K, shift)
+    except Exception:  # ARPACK not converging says nothing about stability; no verdict then
+        return None, None
+    # v is over positions only; lift it into the unknowns of sys (zeros on temperatures)
+    full = np.zeros(sys.size)
+    full[pos[pos >= 0]] = v[pos[pos >= 0]] if sys.size == size else 0.0
+    return lam / d, full
+
+
+# ----------------------------------------------------------------- the outer loop
+def _inner(model, cs, active, x, T, method, tol, max_iter, notes):
+    """One solve on the candidate contacts ``cs``; returns (x, T, active, cs, iterations)."""
+    gmin = grazing_overlap(model, tol)
+    if method == "staggered":
+        iters = 0
+        for sweep in range(STAGGERED_SWEEPS):
+            mech = _System(model, cs, active, x, T, "mechanics")
+            z, k, _ = minimise_energy(mech, tol=max(tol, 1e-9), max_iter=max_iter)
+            x, _ = mech.state(z)
+            # spheres the minimisation let go of are rattlers now: leave them out of the heat balance
+            keep = wall_connected(model, nw.evaluate(model, cs, x, T), gmin) & active
+            if not keep.any():
+                raise ContactLost("no closed load path: the minimised packing joins no sphere to a wall",
+                                  method=method, iterations=iters + k)
+            if not np.array_equal(keep, active):
+                active, cs = keep, cs.restrict(keep)
+            heat = _System(model, cs, active, x, T, "heat")
+            z, k2, _ = newton(heat, tol=max(tol, 1e-9), max_iter=max_iter)
+            _, T = heat.state(z)
+            iters += k + k2
+            full = _System(model, cs, active, x, T, "coupled")
+            r, _ = full.residual(np.zeros(full.size))
+            if not len(r) or float(np.abs(r).max()) < 1e-6:
+                break
+        full = _System(model, cs, active, x, T, "coupled")
+        z, k, _ = newton(full, TIGHTER * tol, max_iter, accept=tol)
+        x, T = full.state(z)
+        return x, T, active, cs, iters + k
+    sys = _System(model, cs, active, x, T, "coupled")
+    z, k, _ = newton(sys, TIGHTER * tol, max_iter, accept=tol)
+    x, T = sys.state(z)
+    return x, T, active, cs, k
+
+
+def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, tol: float, max_iter: int,
+                  notes: list) -> Answer:
+    """Solve on a contact set that the KD-tree search confirms at the answer (module docstring, 1-2)."""
+    margin = max(10 * model.ell, 0.01 * 2 * float(np.mean(model.R_ref)))
+    iterations = 0
+    everyone = np.ones(model.n, bool)
+    gmin = grazing_overlap(model, tol)
+    ev = nw.evaluate(model, nw.search(model, x, T, 0.0), x, T)
+    active = wall_connected(model, ev, gmin)
+    for outer in range(MAX_OUTER):
+        if not active.any():
+            raise ContactLost("no closed load path: no sphere is joined to the cold or hot wall by closed contacts "
+                              "(the packing is loose at this strain and these temperatures)", method=method,
+                              iterations=iterations)
+        cs = nw.search(model, x, T, margin, active)
+        x, T, active, cs, k = _inner(model, cs, active, x, T, method, tol, max_iter, notes)
+        iterations += k
+        ev = nw.evaluate(model, nw.search(model, x, T, 0.0), x, T)
+        new_active = wall_connected(model, ev, gmin)
+        missing = closed_keys(model, ev, active) - cs.keys(model)
+        if not missing and np.array_equal(new_active, active):
+            return Answer(x=x, T=np.where(active, T, np.nan), active=active, iterations=iterations, method=method,
+                          notes=notes)
+        active = new_active
+    raise ConvergenceError(f"{method}: the contact set did not settle in {MAX_OUTER} search-and-solve passes",
+                           reason="contact set", iterations=iterations)
+
+
+# ----------------------------------------------------------------- stability
+def stability(model: nw.Model, answer: Answer) -> float | None:
+    """Lowest eigenvalue of the stiffness at frozen temperatures over the solved spheres, relative to the
+    largest diagonal entry (zero modes give ~0); None when the packing is too large to check."""
+    T = np.where(answer.active, answer.T, model.t_cold)
+    cs = nw.search(model, answer.x, T, 0.0, answer.active)
+    sys = _System(model, cs, answer.active, answer.x, T, "mechanics")
+    ev = nw.evaluate(model, cs, answer.x, T, derivatives=True)
+    lam, _ = stiffness_eigen(model, ev, sys)
+    return lam
+
+
+#: A relative eigenvalue below this is a negative stiffness, not rounding of a zero mode.
+UNSTABLE = -1e-8
+
+
+# ----------------------------------------------------------------- chains (auto)
+def chain_columns(scene, model: nw.Model) -> list[np.ndarray] | None:
+    """The columns of an sc lattice that are independent chains, bottom to top, or None.
+
+    They are when the lattice has one material per column and a clearance
+    wider than the largest thermal growth between the wall temperatures
+    (temperatures stay between them), so no side contact can close.
+    """
+    spec = scene.spec
+    if spec.get("lattice") != "sc" or not spec.get("clearance", 0) > 0:
+        return None
+    nx, ny, nz = spec["cells"]
+    p = model.packing
+    col = np.arange(p.n) % (nx * ny)
+    if not np.all(p.material == p.material[col]):
+        return None
+    grown = max(float(np.max(model.radii(np.full(p.n, t)))) for t in (model.t_cold, model.t_hot, model.t_ref))
+    lateral = 2 * spec["radius"] * (1 + spec["clearance"])
+    if not 2 * grown < lateral:
+        return None
+    return [np.flatnonzero(col == c) for c in range(nx * ny)]
+
+
+def solve_as_chains(scene, model: nw.Model, columns: list[np.ndarray], opts: dict) -> Answer:
+    """Each column by the chain solver (``thermoopt.solve`` on a chain Scene); identical columns once."""
+    from ..scene import Scene
+    from ..solve import solve
+
+    p = model.packing
+    x = np.array(p.centres, dtype=float)
+    T = np.empty(p.n)
+    load = {"strain": scene.strain, "t_cold": scene.t_cold, "t_hot": scene.t_hot, "t_ref": scene.t_ref,
+            "h_cold": _h(scene.h_cold), "h_hot": _h(scene.h_hot)}
+    done: dict = {}
+    iterations, methods = 0, set()
+    for idx in columns:
+        mats = [p.materials[m] for m in p.material[idx]]
+        key = (tuple(p.radii[idx]), tuple(p.material[idx]))
+        if key not in done:
+            data = {"chain": {"n": len(idx), "radius": [float(r) for r in p.radii[idx]],
+                              "materials": [{"E": m.E, "nu": m.nu, "k": m.k, "alpha": m.alpha, "name": m.name}
+                                            for m in mats]},
+                    "load": load, "solve": {"method": "auto", "tol": min(opts["tol"], 1e-10)},
+                    "model": {"contact": scene.contact}}
+            r = solve(Scene.from_dict(data))
+            done[key] = r
+            iterations += r.iterations
+            methods.add(r.method)
+        r = done[key]
+        x[idx, 2] = r.quantities["x"]
+        T[idx] = r.quantities["T"]
+    return Answer(x=x, T=T, active=np.ones(p.n, bool), iterations=iterations,
+                  method="auto:chains", model_kind="chains")
+
+
+def _h(v: float):
+    return "inf" if math.isinf(v) else v
+
+
+# ----------------------------------------------------------------- methods, continuation
+def _fill_T(model: nw.Model, x: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Temperatures with the unsolved (NaN) ones replaced by the linear profile between the walls."""
+    lin = model.t_cold + model.dT * np.clip(x[:, 2] / model.H, 0, 1)
+    return np.where(np.isfinite(T), T, lin)
+
+
+def _attempt(scene, model, x, T, opts, order):
+    """The first of the methods in ``order`` whose answer is stable (else the last answer, flagged)."""
+    last_exc, unstable = None, None
+    for m in order:
+        try:
+            a = solve_network(model, x, T, m, opts["tol"], opts["max_iter"], [])
+        except NoEquilibrium as exc:
+            last_exc = exc
+            continue
+        lam = stability(model, a)
+        a.min_eigenvalue = lam
+        if lam is None or lam >= UNSTABLE:
+            return a
+        unstable = a
+    if unstable is not None:
+        return unstable
+    raise last_exc
+
+
+def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
+    """Solve a packing scene by ``opts['method']`` (auto, newton, staggered) with continuation as asked."""
+    method = opts["method"]
+    if method == "auto" and guess is None:
+        columns = chain_columns(scene, model)
+        if columns is not None:
+            try:
+                return solve_as_chains(scene, model, columns, opts)
+            except NoEquilibrium:
+                pass  # the network solver decides
+    if method == "auto":
+        regular = bool(scene.spec.get("lattice")) and not scene.spec.get("radius_spread")
+        order = ["newton", "staggered"] if regular else ["staggered", "newton"]
+    else:
+        order = [method]
+    x, T = start_state(model) if guess is None else guess
+    T = _fill_T(model, x, T)
+    try:
+        return _attempt(scene, model, x, T, opts, order)
+    except ContactLost:
+        if opts["continuation"] not in ("auto", "dT") or scene.dT == 0:
+            raise
+        first = "contact lost"
+    except ConvergenceError as exc:
+        if opts["continuation"] not in ("auto", "dT") or scene.dT == 0:
+            raise
+        first = str(exc)
+    a = continuation_dT(scene, opts, order)
+    a.notes.append(f"direct solve failed ({first}); continued in dT from dT = 0")
+    return a
+
+
+def hot_wall_force(model: nw.Model, answer: Answer) -> float:
+    """Total force (N) on the hot wall at a solved state."""
+    T = _fill_T(model, answer.x, answer.T)
+    cs = nw.search(model, answer.x, T, 0.0, answer.active)
+    ev = nw.evaluate(model, cs, answer.x, T)
+    return float(ev.w_F[np.asarray(model.walls, dtype=object)[cs.wall_kind] == "hot"].sum())
+
+
+def continuation_dT(scene, opts: dict, order: list[str]) -> Answer:
+    """Follow t_hot from t_cold (dT = 0) to the scene's, halving the step on failure (down to 1/64).
+
+    A path that fails while its hot-wall force falls towards zero (below 5 %
+    of the force at dT = 0), or on a lost contact, is a lost load path:
+    ContactLost saying between which wall temperatures.
+    """
+    model0 = build_model(scene, t_hot=scene.t_cold)
+    x, T = start_state(model0)
+    a = _attempt(scene, model0, x, T, opts, order)
+    F0 = F = hot_wall_force(model0, a)
+    s, ds, steps = 0.0, 0.25, 0
+    while s < 1.0:
+        s_next = min(1.0, s + ds)
+        m = build_model(scene, t_hot=scene.t_cold + s_next * scene.dT)
+        try:
+            b = _attempt(scene, m, a.x, _fill_T(m, a.x, a.T), opts, order)
+        except NoEquilibrium as exc:
+            ds /= 2
+            if ds < 1 / 64 or F < 0.05 * F0:
+                t_ok, t_bad = scene.t_cold + s * scene.dT, scene.t_cold + s_next * scene.dT
+                if isinstance(exc, ContactLost) or F < 0.05 * F0:
+                    raise ContactLost(f"the load path opens as t_hot goes from {t_ok:g} K to {t_bad:g} K (the hot-wall "
+                                      f"force falls from {F0:.3g} N at dT = 0 to {F:.3g} N)", method="continuation",
+                                      iterations=a.iterations) from None
+                raise
+            continue
+        b.iterations += a.iterations
+        a, s, steps = b, s_next, steps + 1
+        F = hot_wall_force(m, a)
+        ds = min(2 * ds, 0.5)
+    a.method = "+".join(dict.fromkeys(order)) + ":continuation"
+    return a
+
+
+# ----------------------------------------------------------------- the entry point
+def solve_packing(scene, **options):
+    """The verified steady equilibrium of a packing scene (``thermoopt.solve`` dispatches here).
+
+    Keyword options override [solve]: ``method`` (auto, newton, staggered),
+    ``tol`` (on the verifier's relative per-sphere residual), ``max_iter``,
+    ``continuation`` (auto, none, dT), ``validity`` (bound on a/R),
+    ``on_failure`` ("raise" or "return"), and ``guess``: a converged
+    PackingResult of the same packing (a warm start).
+    Raises ContactLost (no load path) or ConvergenceError.
+    """
+    from .result import PackingResult, quantities
+    from .scene import validate_packing_options
+    from .verify import Status, verify_packing
+
+    t0 = time.perf_counter()
+    guess = options.pop("guess", None)
+    options.pop("start", None)  # chains' start choice; the packing start is the affine one
+    opts = dict(scene.solve_options)
+    opts.update(options)
+    opts.setdefault("on_failure", "raise")
+    opts = validate_packing_options(opts)
+    model = build_model(scene)
+    try:
+        answer = run(scene, model, opts, _guess_state(guess, scene))
+        verdict = verify_packing(model, answer.x, answer.T, answer.active, opts["tol"],
+                                 grazing_overlap(model, opts["tol"]))
+        if not verdict.ok:
+            info = dict(method=answer.method, residual=verdict.residual, iterations=answer.iterations)
+            if verdict.status is Status.CONTACT_LOST:
+                raise ContactLost(f"{answer.method}: {verdict.reason}", **info)
+            raise ConvergenceError(f"{answer.method} returned a state that fails verification: {verdict.reason}",
+                                   reason=verdict.reason, **info)
+    except NoEquilibrium as exc:
+        exc.info.setdefault("method", opts["method"])
+        if opts["on_failure"] == "return":
+            return PackingResult.failure(scene, exc, opts["method"], time.perf_counter() - t0)
+        raise
+    q = quantities(model, verdict.evaluation, answer.active)
+    warnings = list(answer.notes) + ([verdict.reason] if verdict.reason else [])
+    warnings += packing_warnings(model, q, answer, opts["validity"])
+    return PackingResult(scene=scene, converged=True, method=answer.method, model=answer.model_kind,
+                         iterations=answer.iterations, residual=verdict.residual,
+                         wall_time=time.perf_counter() - t0, warnings=warnings, quantities=q,
+                         state=(answer.x, answer.T), min_eigenvalue=answer.min_eigenvalue)
+
+
+def _guess_state(guess, scene):
+    """(x, T) of a warm start from a converged PackingResult of the same packing (or None)."""
+    if guess is None:
+        return None
+    from .result import PackingResult
+
+    if not isinstance(guess, PackingResult) or not guess.converged:
+        raise InvalidScene("guess: a warm start must be a converged PackingResult of the same packing", key="guess")
+    x, T = guess.state
+    if x.shape != (scene.n, 3):
+        raise InvalidScene(f"guess holds {len(x)} spheres but the scene has {scene.n}", key="guess")
+    return np.array(x, dtype=float), np.array(T, dtype=float)
+
+
+def packing_warnings(model: nw.Model, q: dict, answer: Answer, bound: float) -> list[str]:
+    """One line each: contacts outside the model's validity range, rattlers, an unstable equilibrium."""
+    out = []
+    R = q["R"]
+    i, j = q["contact_i"], q["contact_j"]
+    smaller = np.where(j >= 0, np.minimum(R[i], R[np.maximum(j, 0)]), R[i])
+    ratio = q["contact_radius"] / smaller
+    if len(ratio) and ratio.max() > bound:
+        k = int(np.argmax(ratio))
+        other = {-1: "cold wall", -2: "hot wall", -3: "side wall"}.get(int(j[k]), f"sphere {j[k]}")
+        out.append(f"outside the model's validity range: a/R up to {ratio[k]:.3g} (contact sphere {i[k]} - {other}; "
+                   f"{int((ratio > bound).sum())} of {len(ratio)} contacts above the bound {bound:g}, set by "
+                   "solve.validity); small strain and low Biot number (2a/(pi R) << 1) are assumed")
+    n_r = len(q["rattlers"])
+    if n_r:
+        out.append(f"{n_r} of {model.n} spheres are rattlers or in clusters not joined to a wall: not solved, "
+                   "T reported as null (indices in 'rattlers')")
+    lam = answer.min_eigenvalue
+    if lam is not None and lam < UNSTABLE:
+        out.append(f"unstable equilibrium: the stiffness at frozen temperatures has a negative eigenvalue "
+                   f"({lam:.3g} of its largest diagonal entry); a saddle of the energy, not a stable packing")
+    return out
