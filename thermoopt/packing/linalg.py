@@ -1,13 +1,24 @@
 """The sparse linear algebra of the packing solver, behind one small interface.
 
-Everything the solver needs from linear algebra is here: ``factorize(A)``
-returns an object whose ``solve(b)`` solves A x = b (many right-hand sides
-may follow one factorisation), and ``lowest_eigenvalue(K, shift)`` gives the
-most negative eigenvalue of a symmetric stiffness. The default backend is
-scipy's SuperLU and ARPACK. A distributed backend (PETSc through petsc4py:
-a ``KSP`` with a direct ``MUMPS`` factorisation or GMRES + GAMG, and SLEPc for
-the eigenvalue) would replace these two functions and nothing else
-(docs/engine.md).
+Everything the solver needs from linear algebra is here:
+
+- ``solve(A, b, split=...)`` solves A x = b for the (positive, after the
+  solver's sign change) Newton matrices: SuperLU for small systems, and for
+  large ones Krylov iterations (CG where A is symmetric, else GMRES)
+  preconditioned by smoothed-aggregation algebraic multigrid (pyamg). A
+  coupled system is preconditioned block Gauss-Seidel: one AMG V-cycle on
+  the mechanical block (near-null space: rigid translations), then one on
+  the heat block with the mechanical part of the residual removed.
+  Direct LU of a 3-D periodic packing fills in badly (10^4 spheres: minutes),
+  AMG-Krylov grows about linearly.
+- ``factorize(A)`` returns an object whose ``solve(b)`` reuses one LU.
+- ``lowest_eigenvalue(K, shift)`` gives the most negative eigenvalue of a
+  symmetric stiffness (shift-invert ARPACK).
+
+A distributed backend (PETSc through petsc4py: a ``KSP`` of type CG/GMRES
+with ``PCGAMG`` or a ``PCFIELDSPLIT`` of the two blocks, ``MUMPS`` for the
+direct case, and SLEPc for the eigenvalue) would replace these three
+functions and nothing else (docs/engine.md).
 """
 from __future__ import annotations
 
@@ -15,6 +26,17 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+
+
+try:  # the multigrid preconditioner of large systems; without it every system goes to SuperLU
+    import pyamg
+except ImportError:  # pragma: no cover - pyamg is a dependency; kept optional for minimal installs
+    pyamg = None
+
+#: Systems up to this many unknowns are factorised directly (LU beats the AMG setup there).
+DIRECT_MAX = 600
+#: Relative residual of the Krylov solves (the Newton iteration decides the final accuracy).
+KRYLOV_RTOL = 1e-10
 
 
 class SingularMatrix(ArithmeticError):
@@ -56,3 +78,47 @@ def lowest_eigenvalue(K: sp.spmatrix, shift: float) -> tuple[float, np.ndarray]:
         return float(w[0]), v[:, 0]
     w, v = spla.eigsh(sp.csc_matrix(K), k=1, sigma=-shift, which="LM", tol=1e-8, maxiter=2000)
     return float(w[0]), v[:, 0]
+
+
+def _amg(A: sp.spmatrix, dim: int):
+    """A smoothed-aggregation V-cycle of the symmetric part of A; near-null space: translations."""
+    S = sp.csr_matrix(0.5 * (A + A.T))
+    B = np.kron(np.ones((S.shape[0] // dim, 1)), np.eye(dim)) if dim > 1 else np.ones((S.shape[0], 1))
+    return pyamg.smoothed_aggregation_solver(S, B=B, max_coarse=400).aspreconditioner(cycle="V")
+
+
+def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple | None = None,
+          dim: int = 1) -> np.ndarray:
+    """x with A x = b, A positive (semi-)definite up to a small non-symmetric part.
+
+    ``split = (p, t)``: index arrays of the mechanical unknowns (``dim``
+    coordinates per sphere, sphere-major) and the temperatures, for the
+    block Gauss-Seidel preconditioner of a coupled system; without it the
+    whole system has ``dim`` unknowns per sphere. Raises SingularMatrix.
+    """
+    n = A.shape[0]
+    if n <= DIRECT_MAX or pyamg is None:
+        return factorize(A).solve(b)
+    A = sp.csr_matrix(A)
+    if split is None:
+        M = _amg(A, dim)
+    else:
+        p, t = split
+        Mp, Mt = _amg(A[p][:, p], dim), _amg(A[t][:, t], 1)
+        Atp = A[t][:, p]
+
+        def block(r):
+            x = np.empty_like(r)
+            x[p] = Mp @ r[p]
+            x[t] = Mt @ (r[t] - Atp @ x[p])
+            return x
+
+        M = spla.LinearOperator(A.shape, block)
+    scale = float(np.abs(b).max()) or 1.0
+    if symmetric:
+        x, info = spla.cg(A, b / scale, M=M, rtol=KRYLOV_RTOL, maxiter=500)
+    else:
+        x, info = spla.gmres(A, b / scale, M=M, rtol=KRYLOV_RTOL, restart=60, maxiter=8)
+    if info != 0 or not np.all(np.isfinite(x)):
+        return factorize(A).solve(b)  # the iteration stalled: the exact solve decides
+    return x * scale

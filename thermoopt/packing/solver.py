@@ -45,7 +45,7 @@ from . import network as nw
 #: Regularisation of every Newton system, relative to its largest diagonal entry (see the module docstring).
 REGULARISATION = 1e-9
 #: Stability is checked by a sparse eigenvalue solve up to this many unknown coordinates.
-STABILITY_MAX_DOF = 30_000
+STABILITY_MAX_DOF = 6_000
 #: The inner solves aim this much below tol: the verifier measures residuals against the state's own
 #: (mean) contact forces, which in a disordered packing are below the scale F_s; quadratic convergence
 #: makes the extra digits cost about one iteration.
@@ -157,10 +157,19 @@ class _System:
         return sp.diags(self.row) @ J @ sp.diags(self.col)
 
 
-def _regularised_solve(J: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
+def _regularised_solve(J: sp.spmatrix, rhs: np.ndarray, sys: "_System | None" = None,
+                       symmetric: bool = False) -> np.ndarray:
+    """dz with (J - mu I) dz = rhs; J is the (negative semi-definite) force/heat Jacobian."""
     d = np.abs(J.diagonal())
     mu = REGULARISATION * (float(d.max()) if len(d) and d.max() > 0 else 1.0)
-    return linalg.factorize(J - mu * sp.identity(J.shape[0], format="csc")).solve(rhs)
+    A = -(J - mu * sp.identity(J.shape[0], format="csc"))  # positive: stiffness and conductance
+    split, dim = None, 1
+    if sys is not None:
+        p, t = sys.pos[sys.pos >= 0], sys.tem[sys.tem >= 0]
+        dim = len(sys.model.axes) if len(p) else 1
+        if len(p) and len(t):
+            split = (p, t)
+    return linalg.solve(A, -rhs, symmetric=symmetric, split=split, dim=dim)
 
 
 def _cap(sys: _System, dz: np.ndarray) -> float:
@@ -196,7 +205,7 @@ def newton(sys: _System, tol: float, max_iter: int, accept: float | None = None)
         if norm <= tol:
             return z, it - 1, norm
         try:
-            dz = _regularised_solve(sys.jacobian(ev), -r)
+            dz = _regularised_solve(sys.jacobian(ev), -r, sys)
         except linalg.SingularMatrix as exc:
             raise ConvergenceError(f"newton: singular Jacobian ({exc})", reason="singular", iterations=it,
                                    residual=norm) from None
@@ -265,13 +274,15 @@ def minimise_energy(sys: _System, tol: float, max_iter: int, escape: bool = True
                                    f"(residual {norm:.3g})", reason="max_iter", iterations=it, residual=norm)
         it += 1
         # H = -J (the force Jacobian is minus the energy Hessian); descent direction p: H p = g
-        J = sys.jacobian(ev)
+        large = sys.size > linalg.DIRECT_MAX
         try:
-            p = _regularised_solve(-J, g)
+            if large:  # Krylov needs a definite matrix: the positive part of the stiffness
+                raise linalg.SingularMatrix("large system")
+            p = -_regularised_solve(sys.jacobian(ev), g, sys)
             if not float(g @ p) > 0:
                 raise linalg.SingularMatrix("not a descent direction")
         except linalg.SingularMatrix:
-            p = _regularised_solve(-sys.jacobian(ev, geometric=False), g)
+            p = -_regularised_solve(sys.jacobian(ev, geometric=False), g, sys, symmetric=True)
         t = _cap(sys, p)
         E0, phi = ev.energy, float(g @ g)
         slope = float(g @ p) * sys.model.F_s * sys.model.ell  # -dE/dt at t = 0 (J)
@@ -319,10 +330,12 @@ def _inner(model, cs, active, x, T, method, tol, max_iter, notes):
     """One solve on the candidate contacts ``cs``; returns (x, T, active, cs, iterations)."""
     gmin = grazing_overlap(model, tol)
     if method == "staggered":
-        iters = 0
+        iters, hand_over = 0, 1e-2  # coupled residual at which Newton takes over (tightened if it fails)
         for sweep in range(STAGGERED_SWEEPS):
             mech = _System(model, cs, active, x, T, "mechanics")
-            z, k, _ = minimise_energy(mech, tol=max(tol, 1e-9), max_iter=max_iter)
+            # saddles are left along negative curvature once, on the first sweep; the final check reports
+            z, k, _ = minimise_energy(mech, tol=max(tol, 1e-9), max_iter=max_iter,
+                                      escape=sweep == 0 and mech.size <= STABILITY_MAX_DOF)
             x, _ = mech.state(z)
             # spheres the minimisation let go of are rattlers now: leave them out of the heat balance
             keep = wall_connected(model, nw.evaluate(model, cs, x, T), gmin) & active
@@ -337,12 +350,17 @@ def _inner(model, cs, active, x, T, method, tol, max_iter, notes):
             iters += k + k2
             full = _System(model, cs, active, x, T, "coupled")
             r, _ = full.residual(np.zeros(full.size))
-            if not len(r) or float(np.abs(r).max()) < 1e-6:
-                break
-        full = _System(model, cs, active, x, T, "coupled")
-        z, k, _ = newton(full, TIGHTER * tol, max_iter, accept=tol)
-        x, T = full.state(z)
-        return x, T, active, cs, iters + k
+            if len(r) and float(np.abs(r).max()) > hand_over and sweep < STAGGERED_SWEEPS - 1:
+                continue
+            try:
+                z, k, _ = newton(full, TIGHTER * tol, max_iter, accept=tol)
+            except ConvergenceError:
+                if sweep == STAGGERED_SWEEPS - 1:
+                    raise
+                hand_over *= 1e-2
+                continue
+            x, T = full.state(z)
+            return x, T, active, cs, iters + k
     sys = _System(model, cs, active, x, T, "coupled")
     z, k, _ = newton(sys, TIGHTER * tol, max_iter, accept=tol)
     x, T = sys.state(z)
