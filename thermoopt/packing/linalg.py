@@ -84,7 +84,7 @@ def _amg(A: sp.spmatrix, dim: int):
     """A smoothed-aggregation V-cycle of the symmetric part of A; near-null space: translations."""
     S = sp.csr_matrix(0.5 * (A + A.T))
     B = np.kron(np.ones((S.shape[0] // dim, 1)), np.eye(dim)) if dim > 1 else np.ones((S.shape[0], 1))
-    return pyamg.smoothed_aggregation_solver(S, B=B, max_coarse=400).aspreconditioner(cycle="V")
+    return pyamg.smoothed_aggregation_solver(S, B=B, max_coarse=400, coarse_solver="splu").aspreconditioner(cycle="V")
 
 
 def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple | None = None,

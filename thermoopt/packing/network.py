@@ -366,11 +366,35 @@ class _Triplets:
         m = (rows >= 0) & (cols >= 0)
         self.r.append(rows[m]), self.c.append(cols[m]), self.v.append(vals[m])
 
-    def matrix(self, size: int) -> sp.csc_matrix:
+    def arrays(self):
         if not self.r:
-            return sp.csc_matrix((size, size))
-        return sp.csc_matrix((np.concatenate(self.v), (np.concatenate(self.r), np.concatenate(self.c))),
-                             shape=(size, size))
+            return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
+        return np.concatenate(self.r), np.concatenate(self.c), np.concatenate(self.v)
+
+    def matrix(self, size: int) -> sp.csc_matrix:
+        r, c, v = self.arrays()
+        return sp.csc_matrix((v, (r, c)), shape=(size, size))
+
+
+class Pattern:
+    """The sparsity pattern of a Jacobian on a fixed contact set, computed once and reused.
+
+    Newton's matrices on one candidate set share their triplet layout, so
+    summing duplicates and sorting (the cost of a COO -> CSR conversion) is
+    done once; each iteration only accumulates the values.
+    """
+
+    def __init__(self, rows: np.ndarray, cols: np.ndarray, size: int):
+        key = rows.astype(np.int64) * size + cols
+        self.keys, self.inverse = np.unique(key, return_inverse=True)
+        r = self.keys // size
+        self.indices = (self.keys % size).astype(np.int32)
+        self.indptr = np.searchsorted(r, np.arange(size + 1)).astype(np.int32)
+        self.size, self.n_triplets = size, len(rows)
+
+    def matrix(self, vals: np.ndarray) -> sp.csr_matrix:
+        data = np.bincount(self.inverse, vals, minlength=len(self.keys))
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.size, self.size))
 
 
 def pair_stiffness(ev: Evaluation):
@@ -382,13 +406,14 @@ def pair_stiffness(ev: Evaluation):
 
 
 def jacobian(model: Model, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, size: int,
-             temperatures: bool = True, geometric: bool = True) -> sp.csc_matrix:
+             temperatures: bool = True, geometric: bool = True, triplets: bool = False):
     """d(residual)/d(unknowns) in SI units: rows [force on each coordinate, heat into each sphere].
 
     The row of coordinate a of sphere p is ``pos[p, a]``, that of its heat
     ``tem[p]``; columns likewise. ``temperatures=False`` gives the mechanical
     block only (rows and columns of positions). ``geometric=False`` drops
     the -F/d (I - n n^T) term (a positive semi-definite stiffness).
+    ``triplets=True`` returns (rows, cols, values) instead of the matrix.
     """
     tr = _Triplets()
     i, j = ev.cs.i, ev.cs.j
@@ -444,7 +469,7 @@ def jacobian(model: Model, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, siz
         for a in range(3):
             # Q_w = G (T - T_w) out of the sphere; dG/dx = dG/dgamma * (-2 e)
             tr.add(tem[wi], pos[wi, a], np.where(cond, 2 * dTw * ev.w_dG_dg * wn[:, a], 0.0))
-    return tr.matrix(size)
+    return tr.arrays() if triplets else tr.matrix(size)
 
 
 def gather(model: Model, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, size: int) -> np.ndarray:

@@ -142,6 +142,7 @@ class _System:
         self.size = len(used)
         self.col, self.row = nw.unknown_scales(model, self.pos, self.tem, self.size)
         self.with_T = unknowns != "mechanics"
+        self._patterns: dict = {}
 
     def state(self, z):
         return nw.scatter(self.model, z, self.pos, self.tem, self.x0, self.T0)
@@ -152,9 +153,12 @@ class _System:
         return self.row * nw.gather(self.model, ev, self.pos, self.tem, self.size), ev
 
     def jacobian(self, ev, geometric=True):
-        J = nw.jacobian(self.model, ev, self.pos, self.tem, self.size, temperatures=self.with_T,
-                        geometric=geometric)
-        return sp.diags(self.row) @ J @ sp.diags(self.col)
+        r, c, v = nw.jacobian(self.model, ev, self.pos, self.tem, self.size, temperatures=self.with_T,
+                              geometric=geometric, triplets=True)
+        pattern = self._patterns.get(geometric)
+        if pattern is None or pattern.n_triplets != len(r):  # one pattern per candidate set (and variant)
+            pattern = self._patterns[geometric] = nw.Pattern(r, c, self.size)
+        return pattern.matrix(v * self.row[r] * self.col[c])
 
 
 def _regularised_solve(J: sp.spmatrix, rhs: np.ndarray, sys: "_System | None" = None,

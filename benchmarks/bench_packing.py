@@ -1,0 +1,64 @@
+"""``python -m benchmarks.bench_packing [--quick] [--repeat K]``: packing solver timings, printed as a table.
+
+The issue's case: a 3-D packing of SS304 spheres (R = 1 mm), eps = 0.005,
+dT = 200 K (300 -> 500 K, h = 1e6 W/m^2K at both walls), periodic sides. Two
+packings per size: a regular FCC (compressed along [001]) and a perturbed,
+polydisperse one (the same FCC sites, every radius shrunk by a seeded uniform
+fraction in [0, 0.2 %), so some contacts open and the forces spread). Each
+row is the median wall time of ``thermoopt.solve`` over ``--repeat`` runs
+(a fresh scene each run; the verification and stability check included),
+with its method, iterations, residual and rattlers.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import thermoopt
+
+TARGETS = {1_000: 1.0, 10_000: 10.0}
+SIZES = {1_000: [6, 6, 7], 10_000: [14, 14, 13]}  # 1,008 and 10,192 spheres
+
+
+def packing_scene(cells, spread: float) -> thermoopt.Scene:
+    return thermoopt.Scene.from_dict({
+        "packing": {"lattice": "fcc", "cells": list(cells), "radius": 1e-3, "material": "SS304",
+                    "radius_spread": spread, "seed": 1},
+        "load": {"strain": 0.005, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e6}})
+
+
+def run(sizes: dict, repeat: int) -> list[list]:
+    rows = []
+    for target_n, cells in sizes.items():
+        for label, spread in (("fcc", 0.0), ("fcc, radii -0..0.2 %", 0.002)):
+            times, r = [], None
+            for _ in range(repeat):
+                s = packing_scene(cells, spread)
+                t = time.perf_counter()
+                r = thermoopt.solve(s)
+                times.append(time.perf_counter() - t)
+            med = statistics.median(times)
+            goal = TARGETS.get(target_n)
+            rows.append([s.n, label, r.method, r.iterations, f"{r.residual:.1e}", len(r.rattlers),
+                         f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no"])
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="N = 1,000 only")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per row (median reported)")
+    args = ap.parse_args(argv)
+    sizes = {1_000: SIZES[1_000]} if args.quick else SIZES
+    rows = run(sizes, args.repeat)
+    head = ["N", "packing", "method", "iterations", "residual", "rattlers", "median s", "target s", "met"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for row in rows:
+        print("| " + " | ".join(map(str, row)) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
