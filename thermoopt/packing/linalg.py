@@ -88,37 +88,46 @@ def _amg(A: sp.spmatrix, dim: int):
 
 
 def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple | None = None,
-          dim: int = 1) -> np.ndarray:
+          dim: int = 1, cache: dict | None = None) -> np.ndarray:
     """x with A x = b, A positive (semi-)definite up to a small non-symmetric part.
 
     ``split = (p, t)``: index arrays of the mechanical unknowns (``dim``
     coordinates per sphere, sphere-major) and the temperatures, for the
     block Gauss-Seidel preconditioner of a coupled system; without it the
-    whole system has ``dim`` unknowns per sphere. Raises SingularMatrix.
+    whole system has ``dim`` unknowns per sphere. ``cache``: a dict kept by
+    the caller across the Newton iterations of one solve, in which the
+    multigrid preconditioner is built once and reused (rebuilt when the
+    iteration does not converge with it). Raises SingularMatrix.
     """
     n = A.shape[0]
     if n <= DIRECT_MAX or pyamg is None:
         return factorize(A).solve(b)
     A = sp.csr_matrix(A)
-    if split is None:
-        M = _amg(A, dim)
-    else:
-        p, t = split
-        Mp, Mt = _amg(A[p][:, p], dim), _amg(A[t][:, t], 1)
-        Atp = A[t][:, p]
-
-        def block(r):
-            x = np.empty_like(r)
-            x[p] = Mp @ r[p]
-            x[t] = Mt @ (r[t] - Atp @ x[p])
-            return x
-
-        M = spla.LinearOperator(A.shape, block)
+    cache = {} if cache is None else cache
     scale = float(np.abs(b).max()) or 1.0
-    if symmetric:
-        x, info = spla.cg(A, b / scale, M=M, rtol=KRYLOV_RTOL, maxiter=500)
-    else:
-        x, info = spla.gmres(A, b / scale, M=M, rtol=KRYLOV_RTOL, restart=60, maxiter=8)
-    if info != 0 or not np.all(np.isfinite(x)):
-        return factorize(A).solve(b)  # the iteration stalled: the exact solve decides
-    return x * scale
+    for fresh in (False, True):
+        if fresh or cache.get("M") is None or cache.get("shape") != A.shape:
+            cache["M"], cache["shape"] = _preconditioner(A, split, dim), A.shape
+        if symmetric:
+            x, info = spla.cg(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, maxiter=500)
+        else:
+            x, info = spla.gmres(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, restart=60, maxiter=8)
+        if info == 0 and np.all(np.isfinite(x)):
+            return x * scale
+    return factorize(A).solve(b)  # the iteration stalled even with a fresh preconditioner: the exact solve
+
+
+def _preconditioner(A: sp.csr_matrix, split: tuple | None, dim: int):
+    if split is None:
+        return _amg(A, dim)
+    p, t = split
+    Mp, Mt = _amg(A[p][:, p], dim), _amg(A[t][:, t], 1)
+    Atp = A[t][:, p]
+
+    def block(r):
+        x = np.empty_like(r)
+        x[p] = Mp @ r[p]
+        x[t] = Mt @ (r[t] - Atp @ x[p])
+        return x
+
+    return spla.LinearOperator(A.shape, block)

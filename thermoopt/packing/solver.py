@@ -143,6 +143,7 @@ class _System:
         self.col, self.row = nw.unknown_scales(model, self.pos, self.tem, self.size)
         self.with_T = unknowns != "mechanics"
         self._patterns: dict = {}
+        self._krylov: dict = {}  # multigrid preconditioners, reused across this system's Newton steps
 
     def state(self, z):
         return nw.scatter(self.model, z, self.pos, self.tem, self.x0, self.T0)
@@ -173,7 +174,8 @@ def _regularised_solve(J: sp.spmatrix, rhs: np.ndarray, sys: "_System | None" = 
         dim = len(sys.model.axes) if len(p) else 1
         if len(p) and len(t):
             split = (p, t)
-    return linalg.solve(A, -rhs, symmetric=symmetric, split=split, dim=dim)
+    cache = sys._krylov.setdefault(symmetric, {}) if sys is not None else None
+    return linalg.solve(A, -rhs, symmetric=symmetric, split=split, dim=dim, cache=cache)
 
 
 def _cap(sys: _System, dz: np.ndarray) -> float:
@@ -228,7 +230,9 @@ def newton(sys: _System, tol: float, max_iter: int, accept: float | None = None)
                                    reason="line search", iterations=it, residual=norm)
         z = z + t * dz
         r = r_new
-        norm = float(np.abs(r).max())
+        norm, before = float(np.abs(r).max()), norm
+        if norm <= accept and norm > 0.25 * before:  # at the rounding floor: more digits are not there
+            return z, it, norm
         if norm > tol:
             r, ev = sys.residual(z, derivatives=True)
     if norm <= accept:
@@ -511,8 +515,7 @@ def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
             except NoEquilibrium:
                 pass  # the network solver decides
     if method == "auto":
-        regular = bool(scene.spec.get("lattice")) and not scene.spec.get("radius_spread")
-        order = ["newton", "staggered"] if regular else ["staggered", "newton"]
+        order = ["newton", "staggered"]
     else:
         order = [method]
     x, T = start_state(model) if guess is None else guess
