@@ -95,6 +95,8 @@ def _add_solve(sub) -> None:
     p.add_argument("--out", metavar="FILE.json", help="also write the JSON to FILE.json (atomically)")
     p.add_argument("--plot", metavar="FILE.png", help="draw the chain and its T, u_nd profiles to FILE "
                                                       "(png, pdf or svg; written atomically)")
+    p.add_argument("--vtk", metavar="FILE.vtu", help="packings: write the solved packing for ParaView "
+                                                     "(spheres and contact lines; written atomically)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key, e.g. load.t_hot=900 (repeatable)")
     p.add_argument("--model", choices=("pma", "cma"), default="pma",
@@ -110,8 +112,14 @@ def _add_solve(sub) -> None:
 def run_solve(args) -> int:
     """Handler of ``thermoopt solve``; raises InvalidScene / NoEquilibrium for main() to report."""
     scene = load_scene(args.scene, args.set, {key: getattr(args, dest) for _, dest, key, _ in SOLVE_FLAGS})
-    for target in (args.out, args.plot):
+    for target in (args.out, args.plot, args.vtk):
         _check_writable(target)
+    packing = getattr(scene, "is_packing", False)
+    if args.vtk and not packing:
+        raise UsageError("--vtk writes packings; this scene is a chain (use --plot or --out)")
+    if packing and args.model == "cma":
+        raise InvalidScene("--model cma: the continuum model is defined for chains, not packings", key="model",
+                           source=args.scene)
     if scene.sweep_table:
         print(f"note: {args.scene} has a [sweep] table; solve ignores it and solves the base scene "
               "(run 'thermoopt sweep' for the grid)", file=sys.stderr)
@@ -137,7 +145,9 @@ def run_solve(args) -> int:
     if args.plot:
         from .plots import plot_result
 
-        _write(args.plot, lambda: plot_result(result, args.plot))
+        _write(args.plot, lambda: result.plot(args.plot) if packing else plot_result(result, args.plot))
+    if args.vtk:
+        _write(args.vtk, lambda: result.to_vtu(args.vtk))
     if args.json:
         print(text)
     elif not args.quiet:

@@ -35,8 +35,9 @@ except ImportError:  # pragma: no cover - pyamg is a dependency; kept optional f
 
 #: Systems up to this many unknowns are factorised directly (LU beats the AMG setup there).
 DIRECT_MAX = 600
-#: Relative residual of the Krylov solves (the Newton iteration decides the final accuracy).
-KRYLOV_RTOL = 1e-10
+#: Relative residual of the Krylov solves: an inexact Newton step (the Newton iteration, not the
+#: linear solve, decides the final accuracy; each step still gains about 7 digits).
+KRYLOV_RTOL = 1e-7
 
 
 class SingularMatrix(ArithmeticError):

@@ -122,11 +122,26 @@ class PackingResult:
             lines.append(f"warning: {w}")
         return "\n".join(lines)
 
-    def plot(self, path=None):
-        """Draw the packing's force chains and temperatures (``thermoopt.packing.plots``, when installed)."""
-        from . import plots  # provided by the packing plots module
+    def to_vtu(self, path) -> None:
+        """Write the solved packing for ParaView (``thermoopt.packing.vtk``): spheres with radius, T and
+        displacement, contacts as lines with force and heat."""
+        from .vtk import write_vtu
 
-        return plots.plot_result(self, path)
+        q = self.quantities
+        box = q["box"]
+        write_vtu(path, q["x"], q["R"], {"T": q["T"], "displacement": q["u"]}, q["contact_i"], q["contact_j"],
+                  {"force": q["contact_force"], "heat": q["contact_heat"], "overlap": q["overlap"]},
+                  box=(box["Lx"], box["Ly"], box["H"]), sides=box["sides"])
+
+    def plot(self, path=None):
+        """Force and heat networks over the spheres coloured by T (a slice of a 3-D packing)."""
+        from .plots import plot_network
+
+        q = self.quantities
+        box = q["box"]
+        return plot_network(q["x"], q["R"], q["T"], q["contact_i"], q["contact_j"], q["contact_force"],
+                            q["contact_heat"], (box["Lx"], box["Ly"], box["H"]), self.scene.packing.dim, path=path,
+                            title=self.scene.title or None)
 
 
 def _spread(v: np.ndarray) -> tuple[float, float]:

@@ -227,7 +227,6 @@ def _packing(pk: Mapping, source: str | None) -> tuple[Packing, dict]:
     """The Packing of a [packing] table and its validated keys."""
     n = chain_scene._number
     sides = chain_scene._choice(pk.get("sides", "periodic"), "packing.sides", SIDES)
-    mats = _materials(pk)
     if ("lattice" in pk) == ("file" in pk):
         key = "packing.lattice" if "file" not in pk else "packing.file"
         raise InvalidScene(f"{key}: [packing] needs exactly one of packing.lattice (" + ", ".join(LATTICES)
@@ -236,7 +235,10 @@ def _packing(pk: Mapping, source: str | None) -> tuple[Packing, dict]:
         for key in ("lattice", "cells", "clearance", "radius", "radius_spread", "seed"):
             if key in pk:
                 raise InvalidScene(f"packing.{key} applies to lattices, not to packing.file", key=f"packing.{key}")
-        return _from_file(pk, mats, sides, source), {"file": pk["file"], "sides": sides}
+        mats = _materials(pk) if ("material" in pk or "materials" in pk) else []
+        p = _from_file(pk, mats, sides if "sides" in pk else None, source)
+        return p, {"file": pk["file"], "sides": p.sides}
+    mats = _materials(pk)
     if "box" in pk:
         raise InvalidScene("packing.box applies to packing.file; a lattice sets its own box", key="packing.box")
     kind = chain_scene._choice(pk["lattice"], "packing.lattice", LATTICES)
@@ -286,5 +288,11 @@ def _from_file(pk: Mapping, mats: list[Material], sides: str, source: str | None
                                key="packing.box")
         box = [n_ for n_ in (chain_scene._number(b, "packing.box", PACKING_KEYS["box"], lambda v: v >= 0)
                              for b in box)]
-    reader = files.read_dump if not path.lower().endswith(".csv") and hasattr(files, "read_dump") else files.read_csv
-    return reader(path, box=box, materials=mats, sides=sides)
+    if len(mats) == 1 and "material" in pk:  # one material for every sphere
+        table, default = None, mats[0]
+    elif mats:  # a dump's types (type 1 first) or a CSV's material column by name
+        is_dump = not path.lower().endswith(".csv")
+        table, default = (mats if is_dump else {m.name: m for m in mats}), None
+    else:
+        table, default = None, None
+    return files.read(path, box=box, materials=table, default_material=default, source=pk["file"], sides=sides)

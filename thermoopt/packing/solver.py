@@ -342,7 +342,8 @@ def _inner(model, cs, active, x, T, method, tol, max_iter, notes):
         for sweep in range(STAGGERED_SWEEPS):
             mech = _System(model, cs, active, x, T, "mechanics")
             # saddles are left along negative curvature once, on the first sweep; the final check reports
-            z, k, _ = minimise_energy(mech, tol=max(tol, 1e-9), max_iter=max_iter,
+            # descent on the energy converges linearly where contacts keep opening and closing: more steps
+            z, k, _ = minimise_energy(mech, tol=max(tol, 1e-9), max_iter=10 * max_iter,
                                       escape=sweep == 0 and mech.size <= STABILITY_MAX_DOF)
             x, _ = mech.state(z)
             # spheres the minimisation let go of are rattlers now: leave them out of the heat balance
