@@ -159,7 +159,8 @@ class _System:
         pattern = self._patterns.get(geometric)
         if pattern is None or pattern.n_triplets != len(r):  # one pattern per candidate set (and variant)
             pattern = self._patterns[geometric] = nw.Pattern(r, c, self.size)
-        return pattern.matrix(v * self.row[r] * self.col[c])
+            pattern.scale = self.row[r] * self.col[c]
+        return pattern.matrix(v * pattern.scale)
 
 
 def _regularised_solve(J: sp.spmatrix, rhs: np.ndarray, sys: "_System | None" = None,
