@@ -49,7 +49,12 @@ def solve(scene: Scene | str | os.PathLike, **options) -> Result:
     with backend.casadi_lock():
         with backend.captured_stderr() as chatter:
             try:
-                result = _solve(scene, options)
+                if getattr(scene, "is_packing", False):  # a [packing] scene: the network solver
+                    from .packing.solver import solve_packing
+
+                    result = solve_packing(scene, **options)
+                else:
+                    result = _solve(scene, options)
             except NoEquilibrium as exc:
                 failure = exc
             else:
@@ -62,8 +67,9 @@ def solve(scene: Scene | str | os.PathLike, **options) -> Result:
 
 
 def as_scene(scene) -> Scene:
-    """``scene`` itself, or the scene read from a path; TypeError naming what is expected otherwise."""
-    if isinstance(scene, Scene):
+    """``scene`` itself (a chain or a packing scene), or the scene read from a path; TypeError naming
+    what is expected otherwise."""
+    if isinstance(scene, Scene) or getattr(scene, "is_packing", False):
         return scene
     if isinstance(scene, (str, os.PathLike)):
         return Scene.from_toml(scene)

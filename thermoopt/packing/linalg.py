@@ -1,0 +1,134 @@
+"""The sparse linear algebra of the packing solver, behind one small interface.
+
+Everything the solver needs from linear algebra is here:
+
+- ``solve(A, b, split=...)`` solves A x = b for the (positive, after the
+  solver's sign change) Newton matrices: SuperLU for small systems, and for
+  large ones Krylov iterations (CG where A is symmetric, else GMRES)
+  preconditioned by smoothed-aggregation algebraic multigrid (pyamg). A
+  coupled system is preconditioned block Gauss-Seidel: one AMG V-cycle on
+  the mechanical block (near-null space: rigid translations), then one on
+  the heat block with the mechanical part of the residual removed.
+  Direct LU of a 3-D periodic packing fills in badly (10^4 spheres: minutes),
+  AMG-Krylov grows about linearly.
+- ``factorize(A)`` returns an object whose ``solve(b)`` reuses one LU.
+- ``lowest_eigenvalue(K, shift)`` gives the most negative eigenvalue of a
+  symmetric stiffness (shift-invert ARPACK).
+
+A distributed backend (PETSc through petsc4py: a ``KSP`` of type CG/GMRES
+with ``PCGAMG`` or a ``PCFIELDSPLIT`` of the two blocks, ``MUMPS`` for the
+direct case, and SLEPc for the eigenvalue) would replace these three
+functions and nothing else (docs/engine.md).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+
+try:  # the multigrid preconditioner of large systems; without it every system goes to SuperLU
+    import pyamg
+except ImportError:  # pragma: no cover - pyamg is a dependency; kept optional for minimal installs
+    pyamg = None
+
+#: Systems up to this many unknowns are factorised directly (LU beats the AMG setup there).
+DIRECT_MAX = 600
+#: Relative residual of the Krylov solves: an inexact Newton step (the Newton iteration, not the
+#: linear solve, decides the final accuracy; each step still gains about 7 digits).
+KRYLOV_RTOL = 1e-7
+
+
+class SingularMatrix(ArithmeticError):
+    """The factorisation found the matrix singular to working precision."""
+
+
+class Factor:
+    """A sparse LU factorisation (SuperLU, fill-reducing ordering of A + A^T)."""
+
+    def __init__(self, A: sp.spmatrix):
+        try:
+            self._lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A")
+        except RuntimeError as exc:  # "Factor is exactly singular"
+            raise SingularMatrix(str(exc)) from None
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        x = self._lu.solve(np.asarray(b, dtype=float))
+        if not np.all(np.isfinite(x)):
+            raise SingularMatrix("the sparse solve returned non-finite values")
+        return x
+
+
+def factorize(A: sp.spmatrix) -> Factor:
+    """Factorise the square sparse matrix A for repeated solves."""
+    return Factor(A)
+
+
+def lowest_eigenvalue(K: sp.spmatrix, shift: float) -> tuple[float, np.ndarray]:
+    """The most negative eigenvalue of the symmetric K and its eigenvector.
+
+    ``shift`` > 0 must exceed the magnitude of any negative eigenvalue (a
+    bound from the geometric terms): shift-invert about -shift then finds
+    the eigenvalue nearest -shift, the most negative one, ahead of the
+    cluster of zero modes at 0.
+    """
+    n = K.shape[0]
+    if n <= 200:  # small: dense is exact and cheap
+        w, v = sla.eigh(K.toarray(), subset_by_index=[0, 0])
+        return float(w[0]), v[:, 0]
+    w, v = spla.eigsh(sp.csc_matrix(K), k=1, sigma=-shift, which="LM", tol=1e-8, maxiter=2000)
+    return float(w[0]), v[:, 0]
+
+
+def _amg(A: sp.spmatrix, dim: int):
+    """A smoothed-aggregation V-cycle of the symmetric part of A; near-null space: translations."""
+    S = sp.csr_matrix(0.5 * (A + A.T))
+    B = np.kron(np.ones((S.shape[0] // dim, 1)), np.eye(dim)) if dim > 1 else np.ones((S.shape[0], 1))
+    return pyamg.smoothed_aggregation_solver(S, B=B, max_coarse=400, coarse_solver="splu").aspreconditioner(cycle="V")
+
+
+def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple | None = None,
+          dim: int = 1, cache: dict | None = None) -> np.ndarray:
+    """x with A x = b, A positive (semi-)definite up to a small non-symmetric part.
+
+    ``split = (p, t)``: index arrays of the mechanical unknowns (``dim``
+    coordinates per sphere, sphere-major) and the temperatures, for the
+    block Gauss-Seidel preconditioner of a coupled system; without it the
+    whole system has ``dim`` unknowns per sphere. ``cache``: a dict kept by
+    the caller across the Newton iterations of one solve, in which the
+    multigrid preconditioner is built once and reused (rebuilt when the
+    iteration does not converge with it). Raises SingularMatrix.
+    """
+    n = A.shape[0]
+    if n <= DIRECT_MAX or pyamg is None:
+        return factorize(A).solve(b)
+    A = sp.csr_matrix(A)
+    cache = {} if cache is None else cache
+    scale = float(np.abs(b).max()) or 1.0
+    for fresh in (False, True):
+        if fresh or cache.get("M") is None or cache.get("shape") != A.shape:
+            cache["M"], cache["shape"] = _preconditioner(A, split, dim), A.shape
+        if symmetric:
+            x, info = spla.cg(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, maxiter=500)
+        else:
+            x, info = spla.gmres(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, restart=60, maxiter=8)
+        if info == 0 and np.all(np.isfinite(x)):
+            return x * scale
+    return factorize(A).solve(b)  # the iteration stalled even with a fresh preconditioner: the exact solve
+
+
+def _preconditioner(A: sp.csr_matrix, split: tuple | None, dim: int):
+    if split is None:
+        return _amg(A, dim)
+    p, t = split
+    Mp, Mt = _amg(A[p][:, p], dim), _amg(A[t][:, t], 1)
+    Atp = A[t][:, p]
+
+    def block(r):
+        x = np.empty_like(r)
+        x[p] = Mp @ r[p]
+        x[t] = Mt @ (r[t] - Atp @ x[p])
+        return x
+
+    return spla.LinearOperator(A.shape, block)
