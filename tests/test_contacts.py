@@ -5,13 +5,23 @@ import pytest
 
 from thermoopt import InvalidScene, Scene, contacts
 
-C = {"E_star": np.array([1.1e11, 5e10]), "R_star": np.array([5e-4, 2.5e-4])}
+GAMMA = np.array([3e-6, 7e-7])
 
 
+def constants(law, history: float = 0.0) -> dict:
+    """E*, R* of two contacts, plus the law's own fields (p_y) and history (gamma_max = history * GAMMA)."""
+    c = {"E_star": np.array([1.1e11, 5e10]), "R_star": np.array([5e-4, 2.5e-4])}
+    c.update({f: np.array([3e8, 5e7]) for f in law.material_fields})
+    c.update({h: history * GAMMA for h in law.history})
+    return c
+
+
+@pytest.mark.parametrize("history", [0.0, 1.02])  # first loading; unloading just below gamma_max
 @pytest.mark.parametrize("name", sorted(contacts.LAWS))
-def test_law_is_self_consistent(name):
+def test_law_is_self_consistent(name, history):
     law = contacts.get(name)
-    gamma = np.array([3e-6, 7e-7])
+    C = constants(law, history)
+    gamma = GAMMA.copy()
     F = law.force(gamma, C)
     assert np.all(F > 0)
     h = gamma * 1e-6

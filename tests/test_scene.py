@@ -194,9 +194,10 @@ def test_validate_solve_options_fills_defaults():
 
 def test_every_schema_key_is_accepted_somewhere():
     """Guard against a key listed in SCHEMA that the validator then rejects."""
-    values = {"chain": {"n": 2, "radius": 1e-3, "material": "Al", "E": 1e9, "nu": 0.3, "k": 1.0, "alpha": 0.0},
+    values = {"chain": {"n": 2, "radius": 1e-3, "material": "Al", "E": 1e9, "nu": 0.3, "k": 1.0, "alpha": 0.0,
+                        "p_y": 1e8},
               "load": {"strain": 0.1, "t_cold": 300, "t_hot": 310, "t_ref": 300, "h_wall": 1.0, "h_cold": 2.0,
-                       "h_hot": "inf"},
+                       "h_hot": "inf", "path": [{"t_hot": 320}]},
               "solve": {"method": "newton", "tol": 1e-9, "max_iter": 5, "continuation": "none", "validity": 0.2},
               "cma": {"c_sigma": "derived", "conductivity": "chan-tien"},
               "model": {"contact": "Hertz"}}

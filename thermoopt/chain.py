@@ -23,6 +23,17 @@ SCALARS = ("strain", "t_cold", "t_hot", "t_ref", "h_cold", "h_hot", "F_s", "Q_s"
 ARRAYS = ("radius", "E", "nu", "k", "alpha")
 
 
+def law_arrays(law) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """What a law adds to the parameters after ``ARRAYS``: its per-particle material fields
+    (e.g. ``p_y``, N values each) and its per-contact history (e.g. ``gamma_max``, N+1 values each).
+
+    Appended at the end, so the layout of every elastic law (and the offsets of
+    ``SCALARS`` and ``ARRAYS``) is the same as without them.
+    """
+    law = contacts.get(law) if isinstance(law, str) else law
+    return tuple(law.material_fields), tuple(law.history)
+
+
 def _cat(*parts):
     """Stack per-contact pieces along axis 0 (CasADi vertcat, or numpy).
 
@@ -79,7 +90,9 @@ def material_constants(P) -> dict:
     For numpy parameters the result is kept in ``P`` and reused while the
     material arrays are the same objects (scene arrays are read-only).
     """
-    arrays = (P["radius"], P["E"], P["nu"], P["k"])
+    law = law_of(P)
+    fields = law.material_fields
+    arrays = (P["radius"], P["E"], P["nu"], P["k"]) + tuple(P[f] for f in fields)
     symbolic = laws._symbolic(*arrays)
     if not symbolic:
         cached = P.get("_materials")
@@ -93,6 +106,10 @@ def material_constants(P) -> dict:
     half = _cat(0.5 * ones[0], ones[1:-1], 0.5 * ones[-1])
     out = {"E_star": E_star, "k_star": laws.harmonic_conductivity(k_l, k_r), "half": half,
            "X": reference_centres(P["radius"]), "L0": 2 * (ca.sum1(P["radius"]) if symbolic else np.sum(P["radius"], axis=0))}
+    for f in fields:  # a wall contact is the particle and its ghost: the particle's own value
+        v = P[f]
+        l, r = _lr(v)
+        out[f] = _cat(v[0], law.pair_value(f, l, r), v[-1])
     if not symbolic and isinstance(P, dict):
         P["_materials"] = (arrays, out)
     return out
@@ -110,6 +127,17 @@ def conductances(a, P, k_star):
     return _cat(laws.wall_conductance(a[0], k[0], P["h_cold"]),
                 laws.pair_conductance(a[1:-1], k_star),
                 laws.wall_conductance(a[-1], k[-1], P["h_hot"]))
+
+
+def law_constants(P, mc: dict, E_star, R_star) -> dict:
+    """The per-contact constants ``c`` a law takes: E* (Pa), R* (m), its material fields and its history."""
+    law = law_of(P)
+    c = {"E_star": E_star, "R_star": R_star}
+    for f in law.material_fields:
+        c[f] = mc[f]
+    for h in law.history:
+        c[h] = P[h]
+    return c
 
 
 def contact_state(w, T, P) -> dict:
@@ -132,14 +160,14 @@ def contact_state(w, T, P) -> dict:
     )
     R_star = effective_radii(R)
     law = law_of(P)
-    k = {"E_star": E_star, "R_star": R_star}
+    k = law_constants(P, mc, E_star, R_star)
     a = law.radius(gamma, k)
     F = law.force(gamma, k)
     G = conductances(a, P, mc["k_star"])
     Q = G * (_cat(T, P["t_hot"]) - _cat(P["t_cold"], T))
     energy = mc["half"] * law.energy(gamma, k)
     return {"gamma": gamma, "a": a, "F": F, "G": G, "Q": Q, "R": R, "R_star": R_star,
-            "E_star": E_star, "energy": energy}
+            "E_star": E_star, "energy": energy, "law_constants": k}
 
 
 def residual(w, T, P, c=None):
@@ -171,8 +199,12 @@ def scales_for(scene) -> Scales:
     eps_s = max(scene.strain + float(np.mean(scene.alpha)) * theta, scene.strain)
     gamma_s = 2 * Rm * eps_s
     Eg = float(np.mean(laws.ghost_modulus(scene.E, scene.nu)))
-    # the scale is the elastic (Hertz) force of the affine overlap, whatever the law: it only sets units
-    F_s = float(laws.hertz_force(Eg, Rm / 2, gamma_s))
+    # the scale is the law's force of the affine overlap on first loading (it only sets units)
+    law = contacts.get(getattr(scene, "contact", contacts.DEFAULT))
+    c = {"E_star": Eg, "R_star": Rm / 2}
+    c.update({f: float(np.min(getattr(scene, f))) for f in law.material_fields})
+    c.update({h: 0.0 for h in law.history})
+    F_s = float(law.force(gamma_s, c))
     a = np.sqrt(gamma_s * scene.radius / 2)
     k = scene.k
     resist = 1 / float(laws.wall_conductance(a[0], k[0], scene.h_cold)) if scene.h_cold > 0 else math.inf
@@ -192,13 +224,19 @@ def parameters(scene, sc: Scales) -> dict:
     P.update(F_s=sc.F_s, Q_s=sc.Q_s, ell=sc.ell, T_s=sc.T_s)
     for name in ARRAYS:
         P[name] = np.asarray(getattr(scene, name), dtype=float)
+    fields, history = law_arrays(P["law"])
+    for name in fields:
+        P[name] = np.asarray(getattr(scene, name), dtype=float)
+    for name in history:  # the reference state: nothing has been loaded yet
+        P[name] = np.zeros(scene.n + 1)
     return P
 
 
 def parameter_vector(P: dict) -> np.ndarray:
     """Flatten ``P`` in the layout of the CasADi parameter vector (inf walls as 0: unused)."""
     head = [0.0 if math.isinf(P[s]) else float(P[s]) for s in SCALARS]
-    return np.concatenate([head] + [np.asarray(P[a], dtype=float) for a in ARRAYS])
+    fields, history = law_arrays(law_of(P))
+    return np.concatenate([head] + [np.asarray(P[a], dtype=float) for a in ARRAYS + fields + history])
 
 
 def unpack(p, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT) -> dict:
@@ -210,9 +248,20 @@ def unpack(p, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT) -
     if perfect[1]:
         P["h_hot"] = math.inf
     off = len(SCALARS)
-    for j, name in enumerate(ARRAYS):
-        P[name] = p[off + j * n: off + (j + 1) * n]
+    fields, history = law_arrays(P["law"])
+    for name in ARRAYS + fields:
+        P[name] = p[off: off + n]
+        off += n
+    for name in history:
+        P[name] = p[off: off + n + 1]
+        off += n + 1
     return P
+
+
+def parameter_count(n: int, law=contacts.DEFAULT) -> int:
+    """Length of the parameter vector of a chain of ``n`` particles under ``law``."""
+    fields, history = law_arrays(law)
+    return len(SCALARS) + (len(ARRAYS) + len(fields)) * n + len(history) * (n + 1)
 
 
 def split(z, P):
@@ -252,7 +301,7 @@ def residual_floor(w, T, P, c=None) -> float:
     w, T = np.abs(np.asarray(w, float)), np.abs(np.asarray(T, float))
     th = np.abs(thermal_growth(P, T)) + P["strain"] * P["radius"]
     size = _cat(w[0] + th[0], w[:-1] + w[1:] + th[:-1] + th[1:], w[-1] + th[-1])
-    k_n = law_of(P).stiffness(c["gamma"], {"E_star": c["E_star"], "R_star": c["R_star"]})
+    k_n = law_of(P).stiffness(c["gamma"], c["law_constants"])
     fF = k_n * eps * 4 * size + 4 * eps * c["F"]
     temps = _cat(T, P["t_hot"]) + _cat(P["t_cold"], T)
     fQ = c["G"] * eps * 4 * temps + 4 * eps * np.abs(c["Q"])

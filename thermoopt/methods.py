@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import chain, continuation, reduced
+from . import chain, contacts, continuation, reduced
 from .errors import ContactLost, ConvergenceError, NoEquilibrium
 from .result import ContinuationPath
 from .system import structure, system
@@ -106,7 +106,9 @@ def start(P: dict, kind: str = "expansion") -> np.ndarray:
     T = reduced.linear_profile(P)
     C = reduced.Constants(P)
     if C.need(T) > 0:
-        F = 1.0  # any force: state_from_force scales the overlaps to close the gap exactly
+        # a power law: any force, since state_from_force scales the overlaps to close the gap exactly;
+        # otherwise the force whose overlaps fill the gap, so that every contact starts on its own branch
+        F = 1.0 if C.law.has(contacts.POWER_LAW) else C.force_for_length(C.need(T), C.radii(T))
     else:
         # the linear profile leaves the chain loose (near contact loss, or alpha < 0):
         # scan the force up from zero for one at which the chain closes (ContactLost if none)

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from . import contacts
-from .chain import conductances, effective_radii, law_of, material_constants, thermal_growth
+from .chain import conductances, effective_radii, law_constants, law_of, material_constants, thermal_growth
 from .errors import ContactLost, ConvergenceError
 
 _FIXED_POINT_ITERS = 200
@@ -32,6 +32,7 @@ class Constants:
     def __init__(self, P: dict):
         self.P = P
         mc = material_constants(P)
+        self.mc = mc
         self.E_star, self.k_star = mc["E_star"], mc["k_star"]
         self.growth = P["radius"] * P["alpha"]  # dR/dT (m/K)
         self.L0 = mc["L0"]
@@ -44,11 +45,15 @@ class Constants:
 
     def overlaps(self, F, R_star):
         """Overlap (m) of every contact when each carries force F (N)."""
-        return self.law.overlap(F, {"E_star": self.E_star, "R_star": R_star})
+        return self.law.overlap(F, self.constants(R_star))
+
+    def constants(self, R_star) -> dict:
+        """The law's per-contact constants at effective radii ``R_star`` (m): E*, R*, material fields, history."""
+        return law_constants(self.P, self.mc, self.E_star, R_star)
 
     def conductances(self, F, T, R_star=None):
         """Conductance (W/K) of every contact when each carries force F (N) (``R_star``: radii(T), if known)."""
-        a = self.law.radius_from_force(F, {"E_star": self.E_star, "R_star": self.radii(T) if R_star is None else R_star})
+        a = self.law.radius_from_force(F, self.constants(self.radii(T) if R_star is None else R_star))
         return conductances(a, self.P, self.k_star)
 
     def force_for_length(self, need: float, R_star) -> float:

@@ -32,12 +32,13 @@ SCHEMA: dict[str, dict[str, str] | None] = {
     "chain": {
         "n": "number of spheres, an integer, 1 <= n <= 10,000,000",
         "radius": "reference radius at t_ref (m): a number > 0 or a list of n of them",
-        "material": "a library name (SS304, Al, PTFE) or an inline table {E, nu, k, alpha}",
+        "material": "a library name (SS304, Al, PTFE) or an inline table {E, nu, k, alpha[, p_y]}",
         "materials": "per-particle names or inline tables, repeated to length n",
         "E": "override Young's modulus of every particle (Pa), > 0",
         "nu": "override Poisson's ratio of every particle, -1 < nu < 0.5",
         "k": "override conductivity of every particle (W/(m K)), > 0",
         "alpha": "override expansion coefficient of every particle (1/K), finite",
+        "p_y": "override limiting contact pressure of every particle (Pa), > 0",
     },
     "load": {
         "strain": "compaction strain eps, 0 < eps < 1",
@@ -47,6 +48,7 @@ SCHEMA: dict[str, dict[str, str] | None] = {
         "h_wall": "wall heat-transfer coefficient at both walls (W/(m^2 K)), >= 0 or 'inf'",
         "h_cold": "heat-transfer coefficient at the cold wall, >= 0 or 'inf'",
         "h_hot": "heat-transfer coefficient at the hot wall, >= 0 or 'inf'",
+        "path": "a list of tables, each changing some of strain, t_cold, t_hot, followed in order after the load",
     },
     "solve": {
         "method": "one of " + ", ".join(METHODS),
@@ -177,7 +179,9 @@ def _h_value(value: Any, key: str) -> float:
     return _number(value, key, allowed, lambda v: v >= 0)
 
 
-_MATERIAL_KEYS = ("E", "nu", "k", "alpha", "name")
+_MATERIAL_KEYS = ("E", "nu", "k", "alpha", "p_y", "name")
+#: The load keys a path entry may change.
+PATH_KEYS = ("strain", "t_cold", "t_hot")
 
 
 def _material(value: Any, where: str) -> Material:
@@ -191,7 +195,8 @@ def _material(value: Any, where: str) -> Material:
         if missing:
             raise InvalidScene(f"{where} is missing {', '.join(missing)} (an inline material needs E, nu, k, alpha; "
                                f"allowed: {'; '.join(RANGES[f][1] for f in missing)})", key=f"{where}.{missing[0]}")
-        vals = {f: _number(value[f], f"{where}.{f}", RANGES[f][1], RANGES[f][0]) for f in ("E", "nu", "k", "alpha")}
+        vals = {f: _number(value[f], f"{where}.{f}", RANGES[f][1], RANGES[f][0])
+                for f in ("E", "nu", "k", "alpha", "p_y") if f in value}
         name = value.get("name", "custom")
         if not isinstance(name, str):
             raise InvalidScene(f"{where}.name = {_show(name)} must be a string", key=f"{where}.name")
@@ -276,7 +281,11 @@ class Scene:
     ``t_ref``), ``E`` (Pa), ``nu``, ``k`` (W/(m K)), ``alpha`` (1/K). Loads:
     ``strain``, temperatures ``t_cold``, ``t_hot``, ``t_ref`` (K) and the wall
     coefficients ``h_cold``, ``h_hot`` (W/(m^2 K), ``inf`` for a perfect wall).
-    ``contact``: the contact law's name ([model] contact, default ``hertz``).
+    ``contact``: the contact law's name ([model] contact, default ``hertz``);
+    ``p_y`` (Pa): each particle's limiting contact pressure (NaN where its
+    material has none); ``load_path``: the [load] path entries, each a
+    mapping of some of strain, t_cold, t_hot (``path_states`` gives the
+    loads they lead to).
     ``solve_options``, ``cma_options``, ``sweep_table`` and ``data`` (the
     tables as given) are read-only mappings. ``replace`` makes a changed,
     re-validated copy.
@@ -296,6 +305,8 @@ class Scene:
     t_ref: float
     h_cold: float
     h_hot: float
+    p_y: np.ndarray = field(repr=False)
+    load_path: tuple = field(repr=False)
     solve_options: Mapping = field(repr=False)
     cma_options: Mapping = field(repr=False)
     sweep_table: Mapping | None = field(repr=False)
@@ -407,11 +418,12 @@ class Scene:
             raise InvalidScene(f"missing required key chain.material (or chain.materials): {_LIBRARY_HINT}",
                                key="chain.material")
         arrays = {}
-        for f in ("E", "nu", "k", "alpha"):
+        for f in ("E", "nu", "k", "alpha", "p_y"):
             if f in chain:
                 arrays[f] = np.full(n, _number(chain[f], f"chain.{f}", RANGES[f][1], RANGES[f][0]))
             else:
-                arrays[f] = np.array([getattr(m, f) for m in mats])[idx]
+                arrays[f] = np.array([math.nan if getattr(m, f) is None else getattr(m, f) for m in mats],
+                                     dtype=float)[idx]
         names = tuple(mats[i].name for i in idx) if len(mats) > 1 else (mats[0].name,) * n
 
         strain = _number(load["strain"], "load.strain", "0 < strain < 1", lambda v: 0 < v < 1)
@@ -441,6 +453,10 @@ class Scene:
         cma["conductivity"] = _choice(cma["conductivity"], "cma.conductivity", CMA_CONDUCTIVITY)
         contact = _choice(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
                           tuple(contact_laws.LAWS))
+        _check_law_fields(contact, arrays, mats, idx, chain)
+        load_path = _load_path(load.get("path", []), (strain, t_cold, t_hot))
+        for s_, tc, th in _states(load_path, (strain, t_cold, t_hot)):
+            _check_thermal_change(arrays["alpha"], tc, th, t_ref, "alpha" in chain)
         for a in arrays.values():
             a.setflags(write=False)
         radius.setflags(write=False)
@@ -448,7 +464,7 @@ class Scene:
         scene = cls(title=title, n=n, radius=radius, material_names=names, strain=strain,
                     t_cold=t_cold, t_hot=t_hot, t_ref=t_ref, h_cold=h_cold, h_hot=h_hot,
                     solve_options=_freeze(solve), cma_options=_freeze(cma), sweep_table=frozen.get("sweep"),
-                    data=frozen, source=source, contact=contact, **arrays)
+                    data=frozen, source=source, contact=contact, load_path=load_path, **arrays)
         _check_magnitudes(scene)
         return scene
 
@@ -467,6 +483,10 @@ class Scene:
     def uniform(self) -> bool:
         """One material and one radius along the whole chain."""
         return all(np.all(a == a[0]) for a in (self.radius, self.E, self.nu, self.k, self.alpha))
+
+    def path_states(self) -> list[tuple[float, float, float]]:
+        """(strain, t_cold, t_hot) after each entry of the load path, in order (empty without a path)."""
+        return _states(self.load_path, (self.strain, self.t_cold, self.t_hot))
 
     def replace(self, overrides: Mapping[str, Any] | None = None, **dotted: Any) -> "Scene":
         """A new, validated scene with dotted keys changed, e.g. ``{"load.t_hot": 900}``.
@@ -515,6 +535,50 @@ class Scene:
 
 def _rebuild(data: dict, source: str | None) -> Scene:
     return Scene.from_dict(data, source=source)
+
+
+def _check_law_fields(contact: str, arrays: dict, mats: list, idx, chain: Mapping) -> None:
+    """Every material constant the contact law needs (e.g. p_y) is known for every particle."""
+    for f in contact_laws.get(contact).material_fields:
+        missing = np.flatnonzero(~np.isfinite(arrays[f]))
+        if len(missing):
+            m = mats[int(idx[missing[0]])]
+            where = "chain.material" if "material" in chain else f"chain.materials[{int(idx[missing[0]])}]"
+            raise InvalidScene(f"{where}.{f} is missing: model.contact = {contact!r} needs the material constant "
+                               f"{f} (Pa, > 0) of every particle and {m.name} has none; add it to the inline "
+                               f"material or set chain.{f}", key=f"{where}.{f}")
+
+
+def _load_path(spec: Any, start: tuple) -> tuple:
+    """The validated load.path entries, each a frozen mapping of some of strain, t_cold, t_hot."""
+    if not isinstance(spec, (list, tuple)):
+        raise InvalidScene(f"load.path = {_show(spec)} is not a list; allowed: a list of tables such as "
+                           "[{ t_hot = 900.0 }, { t_hot = 300.0 }]", key="load.path")
+    out = []
+    for i, entry in enumerate(spec):
+        where = f"load.path[{i}]"
+        if not isinstance(entry, Mapping) or not entry:
+            raise InvalidScene(f"{where} = {_show(entry)}; allowed: a table changing some of "
+                               f"{', '.join(PATH_KEYS)}", key=where)
+        vals = {}
+        for key, value in entry.items():
+            if key not in PATH_KEYS:
+                raise _unknown(key, where, PATH_KEYS, prefix=where + ".")
+            if key == "strain":
+                vals[key] = _number(value, f"{where}.strain", "0 < strain < 1", lambda v: 0 < v < 1)
+            else:
+                vals[key] = _number(value, f"{where}.{key}", "a temperature > 0 K", lambda v: v > 0)
+        out.append(FrozenDict(vals))
+    return tuple(out)
+
+
+def _states(entries, start: tuple) -> list[tuple[float, float, float]]:
+    state = dict(zip(PATH_KEYS, start))
+    out = []
+    for e in entries:
+        state.update(e)
+        out.append(tuple(state[k] for k in PATH_KEYS))
+    return out
 
 
 def _radii(r: Any, n: int) -> np.ndarray:

@@ -29,7 +29,7 @@ class ChainSystem:
 
     def __init__(self, n: int, perfect: tuple[bool, bool], law: str = "hertz"):
         self.n, self.perfect, self.law = n, perfect, law
-        self.n_p = len(chain.SCALARS) + len(chain.ARRAYS) * n
+        self.n_p = chain.parameter_count(n, law)
         Sym = ca.SX if n <= SX_LIMIT else ca.MX
         z = Sym.sym("z", 2 * n)
         p = Sym.sym("p", self.n_p)

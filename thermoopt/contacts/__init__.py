@@ -9,9 +9,10 @@ from __future__ import annotations
 from ..errors import InvalidScene
 from .base import ELASTIC, INVERTIBLE, POWER_LAW, ContactConstants, ContactLaw
 from .hertz import Hertz
+from .thornton_ning import ThorntonNing
 
 #: The laws a scene may name, by their ``[model] contact`` value.
-LAWS: dict[str, ContactLaw] = {"hertz": Hertz()}
+LAWS: dict[str, ContactLaw] = {"hertz": Hertz(), "thornton-ning": ThorntonNing()}
 
 DEFAULT = "hertz"
 
@@ -25,5 +26,5 @@ def get(name: str | ContactLaw = DEFAULT, key: str = "model.contact") -> Contact
     raise InvalidScene(f"{key} = {name!r} is not a contact law; allowed: {', '.join(LAWS)}", key=key)
 
 
-__all__ = ["ContactLaw", "ContactConstants", "Hertz", "LAWS", "DEFAULT", "get", "ELASTIC", "INVERTIBLE",
+__all__ = ["ContactLaw", "ContactConstants", "Hertz", "ThorntonNing", "LAWS", "DEFAULT", "get", "ELASTIC", "INVERTIBLE",
            "POWER_LAW"]

@@ -87,5 +87,26 @@ class ContactLaw:
         """The history after a converged state at overlaps ``gamma`` (empty for an elastic law)."""
         return {}
 
+    def dissipation(self, gamma_max, c: ContactConstants):
+        """Work (J) dissipated in one contact whose largest overlap so far is ``gamma_max`` (0 if elastic)."""
+        return 0 * gamma_max
+
+    def yielded(self, gamma, c: ContactConstants):
+        """True where a contact at overlap ``gamma`` has left the elastic range (never, for an elastic law)."""
+        return 0 * gamma > 0
+
+    def pair_value(self, field: str, left, right):
+        """A material field (one of ``material_fields``) of a contact of two materials with these values.
+
+        The default is the smaller one (for p_y: the softer sphere yields first);
+        a wall contact takes its particle's value (the ghost is the same material).
+        """
+        import casadi as ca
+        import numpy as np
+
+        from .. import laws
+
+        return ca.fmin(left, right) if laws._symbolic(left, right) else np.minimum(left, right)
+
     def __repr__(self) -> str:
         return f"<contact law {self.name}>"

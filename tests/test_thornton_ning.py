@@ -1,0 +1,182 @@
+"""Thornton-Ning's elastic-plastic law: closed forms of MODEL.md, continuity, and the chain on first loading."""
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import thermoopt
+from thermoopt import InvalidScene, Scene, contacts, laws
+from thermoopt.contacts import thornton_ning as tn
+from thermoopt.materials import LIBRARY
+
+LAW = contacts.get("thornton-ning")
+E, R, PY = 1.05e11, 5e-4, 3.44e8  # SS304-like ghost pair of a 1 mm sphere
+
+
+def c_of(gamma_max=0.0, **kw):
+    return dict({"E_star": E, "R_star": R, "p_y": PY, "gamma_max": gamma_max}, **kw)
+
+
+def test_capabilities_and_registry():
+    assert contacts.get("Thornton-Ning") is LAW
+    assert LAW.has(contacts.INVERTIBLE)
+    assert not LAW.has(contacts.ELASTIC) and not LAW.has(contacts.POWER_LAW)
+    assert LAW.material_fields == ("p_y",) and LAW.history == ("gamma_max",)
+
+
+def test_yield_onset():
+    g_y = tn.yield_overlap(E, R, PY)
+    assert g_y == pytest.approx((math.pi * PY / (2 * E)) ** 2 * R, rel=1e-15)
+    # F_y is the Hertz force there, and Hertz's peak pressure is p_y
+    assert tn.yield_force(E, R, PY) == pytest.approx(laws.hertz_force(E, R, g_y), rel=1e-14)
+    assert tn.peak_pressure(E, R, laws.contact_radius(R, g_y)) == pytest.approx(PY, rel=1e-14)
+    below = np.array([0.1, 0.5, 0.999]) * g_y
+    np.testing.assert_allclose(LAW.force(below, c_of()), laws.hertz_force(E, R, below), rtol=1e-14)
+    assert not LAW.yielded(0.999 * g_y, c_of()) and LAW.yielded(1.001 * g_y, c_of())
+
+
+def test_plastic_branch_and_continuity_at_yield():
+    g_y, F_y = tn.yield_overlap(E, R, PY), tn.yield_force(E, R, PY)
+    g = np.array([2.0, 10.0, 1e3]) * g_y
+    np.testing.assert_allclose(LAW.force(g, c_of()), F_y + math.pi * PY * R * (g - g_y), rtol=1e-14)
+    np.testing.assert_allclose(LAW.radius(g, c_of()), np.sqrt(R * g), rtol=1e-14)
+    # F and a continuous at gamma_y, and F is C1 there (both slopes pi p_y R*): Newton-friendly
+    lo, hi = g_y * (1 - 1e-10), g_y * (1 + 1e-10)
+    assert LAW.force(lo, c_of()) == pytest.approx(LAW.force(hi, c_of()), rel=1e-9)
+    assert LAW.radius(lo, c_of()) == pytest.approx(LAW.radius(hi, c_of()), rel=1e-9)
+    assert LAW.stiffness(lo, c_of()) == pytest.approx(LAW.stiffness(hi, c_of()), rel=1e-9)
+    assert LAW.stiffness(hi, c_of()) == pytest.approx(math.pi * PY * R, rel=1e-12)
+
+
+def test_unloading_curve_is_models_formula():
+    g_y = tn.yield_overlap(E, R, PY)
+    G = 300 * g_y
+    c = c_of(G)
+    F_max = tn.yield_force(E, R, PY) + math.pi * PY * R * (G - g_y)
+    a_max = math.sqrt(R * G)
+    R_p = 4 * E * a_max**3 / (3 * F_max)
+    g_p = G - (3 * F_max / (4 * E * math.sqrt(R_p))) ** (2 / 3)
+    g = np.linspace(g_p, G, 7)[1:-1]
+    np.testing.assert_allclose(LAW.force(g, c), 4 / 3 * E * math.sqrt(R_p) * (g - g_p) ** 1.5, rtol=1e-9)
+    np.testing.assert_allclose(LAW.radius(g, c), np.sqrt(R_p * (g - g_p)), rtol=1e-9)
+    # continuity at gamma_max, with a kink: unloading is stiffer than loading
+    lo, hi = G * (1 - 1e-12), G * (1 + 1e-12)
+    assert LAW.force(lo, c) == pytest.approx(F_max, rel=1e-9) and LAW.force(hi, c) == pytest.approx(F_max, rel=1e-9)
+    assert LAW.radius(lo, c) == pytest.approx(a_max, rel=1e-9) and LAW.radius(hi, c) == pytest.approx(a_max, rel=1e-9)
+    assert LAW.stiffness(lo, c) == pytest.approx(2 * E * a_max, rel=1e-9)
+    assert LAW.stiffness(lo, c) > 1.5 * LAW.stiffness(hi, c)
+    # unloading ends at the plastic overlap: no force, no contact area, and none below it
+    assert LAW.force(g_p * (1 + 1e-9), c) < 1e-9 * F_max
+    assert LAW.force(np.array([g_p, 0.5 * g_p, -g_y]), c).max() == 0.0
+    assert LAW.radius(g_p, c) < 1e-9 * a_max
+    # reloading past gamma_max continues the loading line
+    assert LAW.force(2 * G, c) == pytest.approx(LAW.force(2 * G, c_of()), rel=1e-12)
+
+
+def test_an_elastic_history_unloads_on_hertz():
+    g_y = tn.yield_overlap(E, R, PY)
+    g = np.array([0.2, 0.6]) * g_y
+    np.testing.assert_allclose(LAW.force(g, c_of(0.8 * g_y)), laws.hertz_force(E, R, g), rtol=1e-14)
+    np.testing.assert_allclose(LAW.radius(g, c_of(0.8 * g_y)), laws.contact_radius(R, g), rtol=1e-14)
+    assert LAW.dissipation(0.8 * g_y, c_of()) == pytest.approx(0.0, abs=1e-18 * LAW.energy(g_y, c_of()))
+
+
+def test_dissipation_is_the_area_of_the_loop():
+    """Load once to gamma_max, unload to F = 0: the area between the curves, by quadrature."""
+    from scipy.integrate import quad
+
+    g_y = tn.yield_overlap(E, R, PY)
+    G = 50 * g_y
+    w_load = quad(lambda g: float(LAW.force(g, c_of())), 0, G, points=[g_y], epsabs=0, epsrel=1e-12)[0]
+    g_p = tn._Branches(c_of(G)).g_p
+    w_back = quad(lambda g: float(LAW.force(g, c_of(G))), g_p, G, epsabs=0, epsrel=1e-12)[0]
+    D = LAW.dissipation(G, c_of())
+    assert D > 0 and D == pytest.approx(w_load - w_back, rel=1e-9)
+    # the energy at frozen history is the potential of the force, and below G what unloading gives back
+    assert LAW.energy(G, c_of(G)) == pytest.approx(w_back, rel=1e-9)
+
+
+def test_casadi_symbols_follow_every_branch():
+    g_y = tn.yield_overlap(E, R, PY)
+    G = 40 * g_y
+    g = np.array([0.5 * g_y, 2 * g_y, 0.99 * G, 2 * G])
+    gs, hs = ca.SX.sym("g", 4), ca.SX.sym("h", 4)
+    c = c_of(hs)
+    f = ca.Function("f", [gs, hs], [LAW.force(gs, c), LAW.radius(gs, c), ca.jacobian(LAW.force(gs, c), gs)])
+    hist = np.array([0.0, 0.0, G, G])
+    F, a, J = (np.array(v) for v in f(g, hist))
+    cn = c_of(hist)
+    np.testing.assert_allclose(F.ravel(), LAW.force(g, cn), rtol=1e-14)
+    np.testing.assert_allclose(a.ravel(), LAW.radius(g, cn), rtol=1e-14)
+    np.testing.assert_allclose(np.diag(J), LAW.stiffness(g, cn), rtol=1e-12)
+
+
+def _scene(mat="SS304", law="thornton-ning", strain=0.01, **load):
+    return Scene.from_dict({"chain": {"n": 6, "radius": 1e-3, "material": mat},
+                            "load": dict({"strain": strain, "t_cold": 300.0, "t_hot": 300.0}, **load),
+                            "model": {"contact": law}})
+
+
+@pytest.mark.parametrize("mat", ["SS304", "Al", "PTFE"])
+def test_uniform_chain_on_the_plastic_branch(mat):
+    """One material at uniform T: every overlap is 2 R eps, and F is the plastic branch of the ghost pair."""
+    eps, Rr = 0.01, 1e-3
+    r = thermoopt.solve(_scene(mat, strain=eps))
+    m = LIBRARY[mat]
+    Eg = m.E / (2 * (1 - m.nu**2))
+    g = 2 * Rr * eps
+    g_y = tn.yield_overlap(Eg, Rr / 2, m.p_y)
+    assert g > g_y
+    np.testing.assert_allclose(r.overlap, g, rtol=1e-9)
+    F = tn.yield_force(Eg, Rr / 2, m.p_y) + math.pi * m.p_y * Rr / 2 * (g - g_y)
+    np.testing.assert_allclose(r.contact_force, F, rtol=1e-9)
+    np.testing.assert_allclose(r.contact_radius, Rr * math.sqrt(eps), rtol=1e-9)
+
+
+def test_heat_through_the_loading_contact_radius():
+    """alpha = 0, dT > 0: a = R sqrt(eps) on the loading branch as for Hertz, so Q is Hertz's closed form."""
+    data = {"chain": {"n": 5, "radius": 1e-3, "material": {"E": 193e9, "nu": 0.29, "k": 16.2, "alpha": 0.0,
+                                                             "p_y": 3.44e8}},
+            "load": {"strain": 0.02, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e6}}
+    hz = thermoopt.solve(Scene.from_dict(data))
+    pl = thermoopt.solve(Scene.from_dict({**data, "model": {"contact": "thornton-ning"}}))
+    assert pl.heat == pytest.approx(hz.heat, rel=1e-9) and pl.force < 0.1 * hz.force
+
+
+def test_elastic_scene_is_hertz_under_either_law():
+    """PTFE yields at eps ~ 2e-3: at 1e-4 every contact stays elastic and the laws agree."""
+    hz = thermoopt.solve(_scene("PTFE", "hertz", strain=1e-4, t_hot=310.0))
+    pl = thermoopt.solve(_scene("PTFE", strain=1e-4, t_hot=310.0))
+    assert pl.force == pytest.approx(hz.force, rel=1e-9) and pl.heat == pytest.approx(hz.heat, rel=1e-9)
+
+
+@pytest.mark.parametrize("mat, eps_y", [("SS304", 6.6e-6), ("Al", 7.8e-5), ("PTFE", 2.26e-3)])
+def test_library_yield_onset_strains(mat, eps_y):
+    """Uniform chain: gamma_y = 2 R eps_y with the ghost pair, so eps_y = (pi p_y / (2 E_g))^2 / 4."""
+    m = LIBRARY[mat]
+    Eg = m.E / (2 * (1 - m.nu**2))
+    assert (math.pi * m.p_y / (2 * Eg)) ** 2 / 4 == pytest.approx(eps_y, rel=0.02)
+
+
+def test_p_y_input():
+    base = {"chain": {"n": 2, "radius": 1e-3}, "load": {"strain": 0.01, "t_cold": 300, "t_hot": 300},
+            "model": {"contact": "thornton-ning"}}
+    mat = {"E": 1e9, "nu": 0.3, "k": 1.0, "alpha": 1e-5}
+    with pytest.raises(InvalidScene, match=r"chain\.material.*p_y") as exc:
+        Scene.from_dict({**base, "chain": {**base["chain"], "material": mat}})
+    assert "\n" not in str(exc.value) and exc.value.key == "chain.material.p_y"
+    for bad in (0.0, -1e8, "soft"):
+        with pytest.raises(InvalidScene, match=r"chain\.material\.p_y") as exc:
+            Scene.from_dict({**base, "chain": {**base["chain"], "material": {**mat, "p_y": bad}}})
+        assert "\n" not in str(exc.value)
+    with pytest.raises(InvalidScene, match=r"chain\.materials\[1\]\.p_y"):
+        Scene.from_dict({**base, "chain": {**base["chain"], "materials": ["Al", mat]}})
+    s = Scene.from_dict({**base, "chain": {**base["chain"], "material": {**mat, "p_y": 5e7}}})
+    assert np.all(s.p_y == 5e7)
+    assert np.all(Scene.from_dict({**base, "chain": {**base["chain"], "material": mat, "p_y": 2e7}}).p_y == 2e7)
+    # the elastic law does not need it
+    assert np.all(np.isnan(Scene.from_dict({**base, "chain": {**base["chain"], "material": mat},
+                                            "model": {"contact": "hertz"}}).p_y))
+    mixed = Scene.from_dict({**base, "chain": {**base["chain"], "materials": ["Al", "PTFE"]}})
+    assert list(mixed.p_y) == [LIBRARY["Al"].p_y, LIBRARY["PTFE"].p_y]
