@@ -15,7 +15,7 @@ def test_continuation_path(mode, key):
     r = thermoopt.solve(sc, method="newton", start="cold", continuation=mode)
     assert r.method == "newton+continuation"
     assert r.force == pytest.approx(direct.force, rel=1e-9)
-    path = r.path
+    path = r.continuation
     assert path.key == key
     values = np.array(path.values)
     target = sc.t_hot if mode == "dT" else sc.strain
@@ -31,7 +31,7 @@ def test_steps_grow_on_easy_paths():
     sc = scene("SS304", n=10, strain=0.02, dT=900.0, h=1e7)
     r = thermoopt.solve(sc, method="newton", start="cold", continuation="dT")
     # the cold start does not fail here, so continuation is not needed: no path
-    assert r.path is None
+    assert r.continuation is None
     P = scene_parameters(sc)
     corrector, sys = methods.corrector_for("newton", sc, 1e-10, 50)
     accept = lambda z, PP: methods.check(*chain.split(z, PP), PP, 1e-10)

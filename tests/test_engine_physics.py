@@ -106,9 +106,10 @@ def test_convergence_error_names_method_and_reason():
 
 def test_validity_warning_is_one_line_and_configurable():
     r = thermoopt.solve(scene("SS304", strain=0.025))
-    assert len(r.warnings) == 1 and "a/R up to 0.16" in r.warnings[0]
-    assert not thermoopt.solve(scene("SS304", strain=0.025), validity=0.2).warnings
-    assert not thermoopt.solve(scene("SS304", strain=0.005)).warnings
+    valid = lambda r: [w for w in r.warnings if "beyond yield" not in w]  # the yield warning: test_yielding
+    assert len(valid(r)) == 1 and "a/R up to 0.16" in valid(r)[0]
+    assert not valid(thermoopt.solve(scene("SS304", strain=0.025), validity=0.2))
+    assert not valid(thermoopt.solve(scene("SS304", strain=0.005)))
 
 
 def test_regressions_from_random_scenes():

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import chain, laws
+from . import chain, contacts, laws
 from .reduced import half_sum as _half_sum
 
 #: Fixed-point sweeps before a scene is handed to Newton.
@@ -406,6 +406,15 @@ def solve(P: dict, tol: float, seed: np.ndarray | None = None, sys=None, threads
     on itself and its seed only, never on the rest of the batch.
     """
     B = size(P)
+    if not chain.law_of(P).has(contacts.ELASTIC, contacts.POWER_LAW):
+        # the explicit force of the fixed point needs a power law, and a batch has no load history:
+        # every scene goes to the caller's per-scene solve, which follows its load path
+        n = P["radius"].shape[0]
+        nan = np.full((n, B), np.nan)
+        return Solution(ok=np.zeros(B, dtype=bool), w=nan, T=nan.copy(), iterations=np.zeros(B, dtype=np.int64),
+                        residual=np.full(B, np.nan), quantities={k: np.full(B, np.nan) for k in
+                                                                 ("force", "heat", "stress", "k_eff")},
+                        tier=np.zeros(B, dtype=np.int64))
     seed = np.full(B, -1, dtype=np.int64) if seed is None else np.asarray(seed, dtype=np.int64)
     cold = (seed < 0) | (seed == np.arange(B))
     w = np.empty((P["radius"].shape[0], B))

@@ -66,7 +66,7 @@ def verify(w, T, P, tol: float):
     res = float(max(np.abs(rF).max() / P["F_s"], np.abs(rQ).max() / P["Q_s"]))
     if not math.isfinite(res):
         return False, math.inf, "the residual is not finite", c
-    open_ = np.flatnonzero(c["gamma"] <= 0)
+    open_ = np.flatnonzero(chain.law_of(P).is_open(c["gamma"], c["law_constants"]))
     if len(open_):
         return False, res, (f"contact {contact_name(open_[0], len(w))} is open (overlap {c['gamma'][open_[0]]:.3g} m): "
                             "the open-chain false root, not an equilibrium of the loaded chain"), c
@@ -105,7 +105,7 @@ def start(P: dict, kind: str = "expansion") -> np.ndarray:
         return chain.join(np.zeros(n), np.full(n, P["t_cold"]), P)
     T = reduced.linear_profile(P)
     C = reduced.Constants(P)
-    if C.need(T) > 0:
+    if C.closes(T):
         # a power law: any force, since state_from_force scales the overlaps to close the gap exactly;
         # otherwise the force whose overlaps fill the gap, so that every contact starts on its own branch
         F = 1.0 if C.law.has(contacts.POWER_LAW) else C.force_for_length(C.need(T), C.radii(T))
@@ -269,11 +269,12 @@ AUTO_NEWTON_MAX_N = 400
 def auto(scene, P: dict, opts: dict) -> Attempt:
     """Decoupled closed form where exact; short chains: Newton from the expansion start;
     then the reduced march; else Newton with continuation in dT."""
-    if reduced.is_decoupled(P):
+    invertible = chain.law_of(P).has(contacts.INVERTIBLE)  # the closed form, the start and the march need it
+    if invertible and reduced.is_decoupled(P):
         a = reduced_method(scene, P, opts)
         a.method = "auto:decoupled"
         return a
-    loose = not reduced.Constants(P).need(reduced.linear_profile(P)) > 0
+    loose = invertible and not reduced.Constants(P).closes(reduced.linear_profile(P))
     if len(P["radius"]) <= AUTO_NEWTON_MAX_N and not loose:  # a loose start goes to the scan below, once
         try:
             a = full("fast_newton", scene, P, dict(opts, continuation="none",
@@ -283,6 +284,8 @@ def auto(scene, P: dict, opts: dict) -> Attempt:
         except NoEquilibrium:
             pass  # not a proof that none exists: the reduced march below decides
     try:
+        if not invertible:
+            raise ConvergenceError("the reduced march needs an invertible contact law", method="reduced")
         a = reduced_method(scene, P, opts)
         a.verified = verify(a.w, a.T, P, opts["tol"])  # solve() reuses it: verified once
         ok, res, why = a.verified[:3]

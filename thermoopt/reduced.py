@@ -76,6 +76,17 @@ class Constants:
             lo, hi = (mid, hi) if total(mid) < 0 else (lo, mid)
         return hi
 
+    def slack(self, R_star) -> float:
+        """Total overlap (m, walls counted half) at which every contact carries no force: 0 for Hertz,
+        the plastic overlaps gamma_p of a plastically set chain."""
+        if self.law.has(contacts.POWER_LAW):
+            return 0.0
+        return float(half_sum(self.overlaps(0.0 * self.E_star, R_star)))
+
+    def closes(self, T) -> bool:
+        """True if the chain at temperatures T spans the gap with some force: it needs more overlap than its slack."""
+        return bool(self.need(T) > self.slack(self.radii(T)))
+
     def need(self, T):
         """Total overlap (m, walls counted half) the gap requires at temperatures T."""
         P = self.P
@@ -150,9 +161,11 @@ def state_from_force(F: float, T: np.ndarray, P: dict, C: Constants | None = Non
 
 
 def _lost(P: dict, C: Constants, T: np.ndarray, how: str) -> ContactLost:
-    short = -C.need(T) / C.L0
+    slack = C.slack(C.radii(T))
+    short = (slack - C.need(T)) / C.L0
+    why = "thermal contraction" + (" and the plastic set of the contacts" if slack > 0 else "")
     return ContactLost(
-        f"no equilibrium: {how} (mean {np.mean(T):.6g} K, t_ref {P['t_ref']:.6g} K), thermal contraction "
+        f"no equilibrium: {how} (mean {np.mean(T):.6g} K, t_ref {P['t_ref']:.6g} K), {why} "
         f"frees the chain from the walls; the strain {P['strain']:.6g} falls short by {short:.3g} "
         f"(contact needs strain > {P['strain'] + short:.6g})", shortfall=short, contact=None)
 
@@ -164,7 +177,7 @@ def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) ->
     """
     C = _constants(P, C)
     need = C.need(T)
-    if not need > 0:
+    if not need > C.slack(C.radii(T)):
         raise _lost(P, C, T, "at the chain's temperatures")
     return C.force_for_length(need, C.radii(T))
 

@@ -46,7 +46,12 @@ class Result:
     (m), ``contact_radius`` (m), ``contact_force`` (N), ``contact_heat`` (W).
     Diagnostics: ``method``, ``model`` ('decoupled', 'reduced' or 'full'),
     ``iterations``, ``residual`` (max scaled per-particle residual),
-    ``wall_time`` (s), ``warnings``, ``message``.
+    ``wall_time`` (s), ``warnings``, ``message``. ``path``: one summary per
+    ``load.path`` entry (``force``, ``heat``, ``converged``, the load
+    reached, ``steps``, ``turns``, ``dissipated``; see ``thermoopt.paths``),
+    empty without a path; ``continuation``: the states a continuation visited.
+    A result of a scene with a path is its last state (``params`` hold that
+    load and the contacts' history).
     """
 
     scene: Any
@@ -59,7 +64,8 @@ class Result:
     warnings: list
     message: str = ""
     quantities: dict = field(default_factory=dict, repr=False)
-    path: ContinuationPath | None = field(default=None, repr=False)
+    continuation: ContinuationPath | None = field(default=None, repr=False)
+    path: list = field(default_factory=list, repr=False)
     state: tuple | None = field(default=None, repr=False)  # (w, T): the verified unknowns
     params: dict | None = field(default=None, repr=False)
     error: Exception | None = field(default=None, repr=False)
@@ -102,8 +108,9 @@ class Result:
         }
         if not self.converged:
             out["message"] = self.message
-        if self.path is not None:
-            out["continuation"] = self.path.to_dict()
+        out["path"] = [dict(e) for e in self.path]
+        if self.continuation is not None:
+            out["continuation"] = self.continuation.to_dict()
         return out
 
     def to_json(self, path=None, indent: int | None = 2) -> str:

@@ -5,7 +5,7 @@ import time
 
 import numpy as np
 
-from . import chain, methods
+from . import chain, methods, paths, yielding
 from .errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
 from .result import Result
 from .scene import Scene, validate_solve_options
@@ -54,9 +54,13 @@ def solve(scene: Scene, **options) -> Result:
     P = scene_parameters(scene)
     if guess is not None:
         opts = dict(opts, guess=_guess_state(guess, scene))
+    entries = []
     try:
-        attempt = methods.run(method, scene, P, opts)
-        verdict = attempt.verified or methods.verify(attempt.w, attempt.T, P, opts["tol"])
+        if paths.needed(scene, P):
+            attempt, verdict, P, entries = paths.follow(scene, P, opts)
+        else:
+            attempt = methods.run(method, scene, P, opts)
+            verdict = attempt.verified or methods.verify(attempt.w, attempt.T, P, opts["tol"])
         ok, res, why, c = verdict
         if not ok:
             info = dict(method=attempt.method, residual=res, iterations=attempt.iterations, model=attempt.model)
@@ -67,13 +71,17 @@ def solve(scene: Scene, **options) -> Result:
     except NoEquilibrium as exc:
         exc.info.setdefault("method", method)
         if opts["on_failure"] == "return":
-            return Result.failure(scene, exc, method, time.perf_counter() - t0)
+            out = Result.failure(scene, exc, method, time.perf_counter() - t0)
+            out.path = [e.to_dict() if hasattr(e, "to_dict") else e for e in exc.info.get("path", [])]
+            return out
         raise
-    warnings = list(attempt.notes) + ([why] if why else []) + validity_warnings(scene, c, opts["validity"])
+    warnings = list(attempt.notes) + ([why] if why else []) + validity_warnings(scene, c, opts["validity"]) \
+        + yielding.warnings(scene, P, c)
     q = chain.chain_quantities(attempt.w, attempt.T, P, c)
     result = Result(scene=scene, converged=True, method=attempt.method, model=attempt.model,
                     iterations=attempt.iterations, residual=res, wall_time=0.0, warnings=warnings,
-                    quantities=q, path=attempt.path, state=(attempt.w, attempt.T), params=P)
+                    quantities=q, continuation=attempt.path, state=(attempt.w, attempt.T), params=P,
+                    path=[e.to_dict() for e in entries])
     result.wall_time = time.perf_counter() - t0
     return result
 

@@ -87,6 +87,10 @@ class ContactLaw:
         """The history after a converged state at overlaps ``gamma`` (empty for an elastic law)."""
         return {}
 
+    def is_open(self, gamma, c: ContactConstants):
+        """True where a contact at overlap ``gamma`` carries no force (for Hertz: gamma <= 0)."""
+        return gamma <= 0
+
     def dissipation(self, gamma_max, c: ContactConstants):
         """Work (J) dissipated in one contact whose largest overlap so far is ``gamma_max`` (0 if elastic)."""
         return 0 * gamma_max

@@ -149,6 +149,10 @@ class ThorntonNing(ContactLaw):
         w_load = w_y + b.F_y * d + 0.5 * math.pi * b.p_y * b.R * d * d
         return w_load - 8.0 / 15.0 * b.E * laws.sqrt(b.R_p) * (b.G - b.g_p) ** 2.5
 
+    def is_open(self, gamma, c: ContactConstants):
+        """True where the overlap is at or below the plastic overlap gamma_p: no force, no contact area."""
+        return gamma <= _Branches(c).g_p
+
     def yielded(self, gamma, c: ContactConstants):
         """True where a contact at overlap ``gamma`` has passed its yield overlap."""
         return gamma > yield_overlap(c["E_star"], c["R_star"], c["p_y"])

@@ -114,6 +114,7 @@ class Plan:
         b = len(idx[0])
         n = gscene.n
         P = {s: np.full(b, float(P0[s])) for s in chain.SCALARS}
+        P["law"] = P0["law"]  # the batch solver declines a law it cannot solve (by its capabilities)
         for a in chain.ARRAYS:
             P[a] = np.asarray(P0[a], dtype=float)[:, None]
         # in key order, as Scene.replace applies them (h_wall then h_cold differs from the reverse)

@@ -1,0 +1,217 @@
+"""Load paths: history along a path, checked against an independent plain-Python march; energy; contact loss."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.optimize import fsolve
+
+import thermoopt
+from thermoopt import ContactLost, InvalidScene, Scene
+from thermoopt.materials import LIBRARY
+
+PI = math.pi
+# scipy's fsolve says so when the independent march is at the rounding floor (the answers are checked to 1e-8)
+pytestmark = pytest.mark.filterwarnings("ignore:.*(good progress|xtol).*:RuntimeWarning")
+
+
+def scene(law="thornton-ning", path=(), materials=("SS304",), n=6, **load):
+    L = dict({"strain": 0.02, "t_cold": 300.0, "t_hot": 300.0}, **load)
+    if path:
+        L["path"] = [dict(e) for e in path]
+    return Scene.from_dict({"chain": {"n": n, "radius": 1e-3, "materials": list(materials)}, "load": L,
+                            "model": {"contact": law}})
+
+
+# ------------------------------------------------------------------ an independent implementation
+def _tn(F, E, R, py, G):
+    """Overlap and contact radius at force F of a Thornton-Ning contact with largest overlap G (MODEL.md)."""
+    gy = (PI * py / (2 * E)) ** 2 * R
+    Fy = PI**3 * py**3 * R**2 / (6 * E**2)
+    Ge = max(G, gy)
+    Fmax = Fy + PI * py * R * (Ge - gy)
+    amax = math.sqrt(R * Ge)
+    Rp = 4 * E * amax**3 / (3 * Fmax)
+    gp = Ge - (3 * Fmax / (4 * E * math.sqrt(Rp))) ** (2 / 3)
+    if F >= Fmax:
+        g = gy + (F - Fy) / (PI * py * R)
+        return g, math.sqrt(R * g)
+    g = gp + (3 * F / (4 * E * math.sqrt(Rp))) ** (2 / 3)
+    return g, math.sqrt(Rp * (g - gp))
+
+
+def _contacts(mats, Rref, T, t_ref):
+    """Per contact (cold wall first): E*, R*, p_y, k_left, k_right, and whether it is a wall."""
+    R = [Rref * (1 + m.alpha * (t - t_ref)) for m, t in zip(mats, T)]
+    out = []
+    m0 = mats[0]
+    out.append((m0.E / (2 * (1 - m0.nu**2)), R[0] / 2, m0.p_y, "wall", m0.k))
+    for i in range(len(mats) - 1):
+        a, b = mats[i], mats[i + 1]
+        E = 1 / ((1 - a.nu**2) / a.E + (1 - b.nu**2) / b.E)
+        out.append((E, R[i] * R[i + 1] / (R[i] + R[i + 1]), min(a.p_y, b.p_y), "pair", 2 * a.k * b.k / (a.k + b.k)))
+    mN = mats[-1]
+    out.append((mN.E / (2 * (1 - mN.nu**2)), R[-1] / 2, mN.p_y, "wall", mN.k))
+    return out
+
+
+def independent(mats, Rref, load, t_ref, H):
+    """(F, Q, overlaps) of the chain at load (strain, t_cold, t_hot) with history H, by the (F, Q) march."""
+    eps, tc, th = load
+    n = len(mats)
+    L0 = 2 * Rref * n
+
+    def march(F, Q):
+        T = [tc] * n
+        for _ in range(200):  # the radii depend weakly on T: a fixed point on the profile
+            cs = _contacts(mats, Rref, T, t_ref)
+            ga = [_tn(F, E, R, py, h) for (E, R, py, _, _), h in zip(cs, H)]
+            G = [(4 if kind == "wall" else 2) * k * a for (_, _, _, kind, k), (_, a) in zip(cs, ga)]
+            T_new = list(tc + np.cumsum([Q / g for g in G[:-1]]))
+            if max(abs(x - y) for x, y in zip(T_new, T)) < 1e-13 * max(th - tc, 1):
+                T = T_new
+                break
+            T = T_new
+        return T, [g for g, _ in ga], G
+
+    def ends(y):
+        F, Q = math.exp(y[0]), y[1]
+        T, g, G = march(F, Q)
+        need = eps * L0 + 2 * sum(Rref * m.alpha * (t - t_ref) for m, t in zip(mats, T))
+        total = g[0] / 2 + sum(g[1:-1]) + g[-1] / 2
+        return [(total - need) / (Rref * eps), (G[-1] * (th - T[-1]) - Q) / max(abs(Q), 1e-3)]
+
+    F0 = 1.0
+    y = fsolve(ends, [math.log(F0), 0.0 if th == tc else 0.01], xtol=1e-14)
+    F, Q = math.exp(y[0]), y[1]
+    T, g, _ = march(F, Q)
+    return F, Q, np.array(g)
+
+
+def independent_path(mats, Rref, loads, t_ref):
+    """Each state solved with the history of the ones before it (no contact turns inside a leg)."""
+    H = np.zeros(len(mats) + 1)
+    out = []
+    for load in loads:
+        F, Q, g = independent(mats, Rref, load, t_ref, H)
+        H = np.maximum(H, g)
+        out.append((F, Q, g))
+    return out
+
+
+PATH = [{"t_hot": 450.0}, {"t_hot": 440.0, "strain": 0.0199}, {"strain": 0.0198}]
+
+
+@pytest.mark.parametrize("materials", [("SS304",), ("SS304", "Al")])
+def test_path_against_the_independent_march(materials):
+    s = scene(path=PATH, materials=materials)
+    r = thermoopt.solve(s)
+    assert r.converged and len(r.path) == len(PATH) and all(e["converged"] for e in r.path)
+    mats = [LIBRARY[materials[i % len(materials)]] for i in range(s.n)]
+    loads = [(s.strain, s.t_cold, s.t_hot)] + s.path_states()
+    ref = independent_path(mats, 1e-3, loads, s.t_ref)
+    for e, (F, Q, _) in zip(r.path, ref[1:]):
+        assert e["force"] == pytest.approx(F, rel=1e-8) and e["heat"] == pytest.approx(Q, rel=1e-8)
+    np.testing.assert_allclose(r.overlap, ref[-1][2], rtol=1e-8)
+    # the answer is the last state, at the last entry's load
+    assert r.force == pytest.approx(ref[-1][0], rel=1e-8)
+    # unloading from a plastic state leaves less force than loading straight there
+    direct = thermoopt.solve(scene(materials=materials, strain=0.0198, t_hot=440.0))
+    assert r.force < 0.8 * direct.force
+
+
+def test_refined_path_gives_the_same_answer():
+    coarse = thermoopt.solve(scene(path=PATH))
+    fine = []
+    state = {"strain": 0.02, "t_cold": 300.0, "t_hot": 300.0}
+    for entry in PATH:
+        new = dict(state, **entry)
+        for k in range(1, 11):
+            fine.append({key: state[key] + k / 10 * (new[key] - state[key]) for key in new if new[key] != state[key]}
+                        or dict(entry))
+        state = new
+    r = thermoopt.solve(scene(path=fine))
+    assert len(r.path) == 10 * len(PATH)
+    assert r.force == pytest.approx(coarse.force, rel=1e-9) and r.heat == pytest.approx(coarse.heat, rel=1e-9)
+    np.testing.assert_allclose(r.overlap, coarse.overlap, rtol=1e-9)
+    for k, e in enumerate(coarse.path):
+        assert r.path[10 * k + 9]["force"] == pytest.approx(e["force"], rel=1e-9)
+
+
+def test_hertz_path_does_not_change_the_answer():
+    r = thermoopt.solve(scene("hertz", path=PATH))
+    direct = thermoopt.solve(scene("hertz", strain=0.0198, t_hot=440.0))
+    assert r.force == pytest.approx(direct.force, rel=1e-10) and r.heat == pytest.approx(direct.heat, rel=1e-10)
+    assert [e["dissipated"] for e in r.path] == [0.0] * len(PATH)
+    # and the plastic law without a path: the load from the reference state alone
+    assert thermoopt.solve(scene()).path == []
+
+
+def _loop(law, lo=0.01, hi=0.011, k=40):
+    up = [{"strain": lo + (hi - lo) * i / k} for i in range(k + 1)]
+    return thermoopt.solve(scene(law, path=up + up[-2::-1], materials=("Al",), strain=lo, n=3))
+
+
+def test_closed_elastic_path_dissipates_nothing():
+    r = _loop("hertz")
+    F = np.array([e["force"] for e in r.path])
+    eps = np.array([e["strain"] for e in r.path])
+    L0 = 6e-3
+    work = np.trapezoid(F, L0 * eps) if hasattr(np, "trapezoid") else np.trapz(F, L0 * eps)
+    k = len(F) // 2
+    np.testing.assert_allclose(F[k + 1:], F[:k][::-1], rtol=1e-9)  # unloading retraces loading
+    assert abs(work) < 1e-9 * float(np.max(F) * L0 * 0.001)
+
+
+def test_plastic_loop_dissipates_the_area_of_the_loop():
+    r = _loop("thornton-ning")
+    F = np.array([e["force"] for e in r.path])
+    eps = np.array([e["strain"] for e in r.path])
+    L0 = 6e-3
+    work = float(np.trapezoid(F, L0 * eps) if hasattr(np, "trapezoid") else np.trapz(F, L0 * eps))
+    first, last = r.path[0], r.path[-1]
+    D = last["dissipated"] - first["dissipated"]
+    dE = last["energy"] - first["energy"]
+    assert D > 0 and work > 0
+    # the wall's net work is the area between loading and unloading; it went into plastic work and
+    # (the loop ends below its starting force) less stored elastic energy
+    assert work == pytest.approx(D + dE, rel=1e-4)
+    assert last["force"] < 0.99 * first["force"]
+
+
+def test_heating_and_cooling_back_opens_a_plastic_chain(tmp_path):
+    s = scene(path=[{"t_hot": 600.0}, {"t_hot": 300.0}], strain=0.01)
+    with pytest.raises(ContactLost) as exc:
+        thermoopt.solve(s)
+    text = str(exc.value)
+    assert "path entry 2" in text and "t_hot" in text and "contact" in text and "\n" not in text
+    r = thermoopt.solve(s, on_failure="return")
+    assert not r.converged and [e["converged"] for e in r.path] == [True, False]
+    assert r.path[0]["force"] > 0
+    # the elastic law comes back to where it started
+    h = thermoopt.solve(scene("hertz", path=[{"t_hot": 600.0}, {"t_hot": 300.0}], strain=0.01))
+    assert h.force == pytest.approx(thermoopt.solve(scene("hertz", strain=0.01)).force, rel=1e-10)
+    # from the command line: exit 3, one line on stderr
+    f = tmp_path / "cycle.toml"
+    f.write_text('[chain]\nn = 6\nradius = 1e-3\nmaterial = "SS304"\n[model]\ncontact = "thornton-ning"\n'
+                 '[load]\nstrain = 0.01\nt_cold = 300.0\nt_hot = 300.0\npath = [{ t_hot = 600.0 }, { t_hot = 300.0 }]\n')
+    p = subprocess.run([sys.executable, "-m", "thermoopt", "solve", str(f), "--json"], capture_output=True, text=True)
+    assert p.returncode == 3 and "path entry 2" in p.stderr
+    f.write_text(f.read_text().replace("{ t_hot = 300.0 }", "{ t_hot = 580.0 }"))
+    p = subprocess.run([sys.executable, "-m", "thermoopt", "solve", str(f), "--json"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert [sorted(e)[:3] for e in out["path"]] and len(out["path"]) == 2
+    assert {"force", "heat", "converged"} <= set(out["path"][0])
+
+
+def test_bad_path_entries_are_one_line_errors():
+    for bad, key in ([{"t_hto": 900.0}], "t_hto"), ([{"strain": 1.5}], "strain"), ([5], "load.path"), \
+                    ({"t_hot": 900.0}, "load.path"), ([{"t_hot": -3.0}], "t_hot"):
+        with pytest.raises(InvalidScene, match=key) as exc:
+            scene(path=()).replace({"load.path": bad})
+        assert "\n" not in str(exc.value)
+    with pytest.raises(InvalidScene, match="did you mean 't_hot'"):
+        scene(path=[{"t_hto": 900.0}])

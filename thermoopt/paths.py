@@ -1,0 +1,323 @@
+"""Load paths: equilibria of a history-dependent chain, followed from its reference state.
+
+A contact law with history (Thornton-Ning's ``gamma_max``) makes the state
+depend on how the load got there. A scene is loaded from the reference state
+(strain 0, every temperature t_ref) to its ``[load]`` state along a straight
+leg, then along a straight leg to each ``load.path`` entry in turn; a leg
+moves (strain, t_cold, t_hot) linearly in a fraction lam from 0 to 1.
+
+At frozen history the law is an ordinary, invertible force-overlap curve,
+so every state is solved by the engine's methods with the history held
+fixed. The law is rate-independent, so the frozen solution is the true one
+along a step as long as no contact turns from plastic loading to unloading
+inside it: a contact that passes its largest overlap so far and then comes
+back would leave a larger gamma_max behind than the step's end shows. Each
+step is therefore checked at its midpoint and just before its end; where an
+interior sample lies above both the step's end and the contact's history,
+the turn is located by golden-section search on that contact's overlap, the
+step is cut there, and the history is updated from the state at the turn.
+Steps grow from the whole leg; where a solve fails the step is bisected
+towards the failure, and a leg
+on which the chain comes loose ends in ContactLost naming the entry, the
+load where it happened and the contact.
+
+An elastic law (Hertz) has no history: each entry is solved directly, and
+the answer is the last entry's, whatever the path.
+
+Assumption, for speed: a first leg whose end state has no yielded contact
+is taken in one step (the proportional load from the reference state makes
+the overlaps grow monotonically), so an elastic scene costs one solve under
+either law.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import chain, contacts, methods, reduced
+from .errors import ContactLost, ConvergenceError, NoEquilibrium
+
+#: The load keys a leg moves (INTERFACE.md: a path entry changes some of them).
+KEYS = ("strain", "t_cold", "t_hot")
+#: Precision (fraction of a leg) to which a turn from loading to unloading is located.
+TURN_TOL = 1e-6
+#: A contact counts as turning inside a step when an interior sample lies this much
+#: (relative) above both the step's end and its history: above the solver's noise in overlaps.
+TURN_THRESHOLD = 1e-9
+#: Smallest step (fraction of a leg) before a leg that cannot be followed is given up.
+MIN_STEP = 1e-3
+_GOLD = (math.sqrt(5) - 1) / 2
+
+
+@dataclass
+class PathEntry:
+    """The summary of one leg of a load path: the load reached (strain, K, K), the state there
+    (force N, heat W), whether it was reached, how (accepted steps, located turns), and the work
+    dissipated in plastic deformation so far (J, summed over contacts; 0 for an elastic law)."""
+
+    index: int
+    strain: float
+    t_cold: float
+    t_hot: float
+    converged: bool = False
+    force: float | None = None
+    heat: float | None = None
+    steps: int = 0
+    turns: int = 0
+    dissipated: float | None = None
+    energy: float | None = None
+    message: str = ""
+
+    def to_dict(self) -> dict:
+        out = {"force": self.force, "heat": self.heat, "converged": self.converged, "strain": self.strain,
+               "t_cold": self.t_cold, "t_hot": self.t_hot, "steps": self.steps, "turns": self.turns,
+               "dissipated": self.dissipated, "energy": self.energy}
+        if self.message:
+            out["message"] = self.message
+        return out
+
+
+@dataclass
+class _State:
+    lam: float
+    P: dict
+    attempt: methods.Attempt
+    verdict: tuple
+    c: dict = field(repr=False, default=None)
+
+    @property
+    def gamma(self) -> np.ndarray:
+        return self.c["gamma"]
+
+    @property
+    def guess(self) -> tuple:
+        return (self.attempt.w, self.attempt.T)
+
+
+def needed(scene, P: dict) -> bool:
+    """True if the scene's answer depends on a load path (a law with history, or path entries)."""
+    return bool(scene.load_path) or not chain.law_of(P).has(contacts.ELASTIC)
+
+
+def follow(scene, P: dict, opts: dict):
+    """Follow the scene's load path: (last Attempt, its verdict, its parameters, [PathEntry per entry]).
+
+    Raises NoEquilibrium (ContactLost where the chain comes loose) with
+    ``info["path"]``: the entries so far (the failed one last) and
+    ``info["state"]``: the last state reached, as (Attempt, params).
+    """
+    return _Follower(scene, P, opts).run()
+
+
+class _Follower:
+    def __init__(self, scene, P: dict, opts: dict):
+        self.scene, self.P0, self.opts = scene, P, dict(opts)
+        self.opts.pop("guess", None)
+        self.law = chain.law_of(P)
+        self.method, self.tol = opts["method"], opts["tol"]
+        self.history = {h: np.array(P[h], dtype=float) for h in self.law.history}
+        self.entries: list[PathEntry] = []
+        self.last: _State | None = None
+        self.guess = opts.get("guess")
+
+    # ------------------------------------------------------------ one frozen state
+    def params(self, load: tuple) -> dict:
+        P = dict(self.P0, **dict(zip(KEYS, load)))
+        P.update({h: v.copy() for h, v in self.history.items()})
+        return P
+
+    def solve_at(self, load: tuple, lam: float, guess) -> _State:
+        P = self.params(load)
+        self.precheck(P)
+        opts = dict(self.opts) if guess is None else dict(self.opts, guess=guess)
+        a = methods.run(self.method, self.scene, P, opts)
+        verdict = a.verified or methods.verify(a.w, a.T, P, self.tol)
+        ok, res, why, c = verdict
+        if not ok:
+            info = dict(method=a.method, residual=res, iterations=a.iterations, model=a.model)
+            if "open" in why:
+                raise ContactLost(f"{a.method}: {why}", **info)
+            raise ConvergenceError(f"{a.method} returned a state that fails verification: {why}", reason=why, **info)
+        return _State(lam, P, a, verdict, c)
+
+    def precheck(self, P: dict) -> None:
+        """ContactLost at once where a plastically set chain clearly no longer spans the gap.
+
+        The test takes the last state's temperature profile, mapped onto this
+        load's walls: failing solves near contact loss are the expensive ones,
+        and only the located position of the loss (to MIN_STEP) depends on it.
+        """
+        if self.last is None or not self.law.history or not self.law.has(contacts.INVERTIBLE):
+            return
+        T, Pl = self.last.attempt.T, self.last.P
+        d_old, d_new = Pl["t_hot"] - Pl["t_cold"], P["t_hot"] - P["t_cold"]
+        theta = (T - Pl["t_cold"]) / d_old if d_old != 0 else reduced.linear_profile(P) * 0 + 0.5
+        T0 = P["t_cold"] + d_new * theta
+        C = reduced.Constants(P)
+        if not C.closes(T0):
+            raise reduced._lost(P, C, T0, "at the temperatures of the last state, mapped to this load")
+
+    def yielded_anywhere(self, s: _State) -> bool:
+        return bool(np.any(self.law.yielded(s.gamma, s.c["law_constants"])))
+
+    def dissipated(self, s: _State) -> float:
+        if not self.law.history:
+            return 0.0
+        mc = chain.material_constants(s.P)
+        c = s.c["law_constants"]  # the history accepted from s, not the one s was solved with
+        return float(np.sum(mc["half"] * self.law.dissipation(self.history[self.law.history[0]], c)))
+
+    def accept(self, s: _State) -> None:
+        new = self.law.update_history(s.gamma, s.c["law_constants"])
+        self.history = {h: np.asarray(v, dtype=float) for h, v in new.items()}
+        self.last = s
+
+    # ------------------------------------------------------------ the path
+    def run(self):
+        sc = self.scene
+        loads = [(sc.strain, sc.t_cold, sc.t_hot)] + list(sc.path_states())
+        try:
+            if self.law.history:
+                start = (0.0, sc.t_ref, sc.t_ref)
+                for i, load in enumerate(loads):
+                    self.leg(i, start, load)
+                    start = load
+            else:
+                for i, load in enumerate(loads):
+                    self.entry_begin(i, load)
+                    s = self.solve_at(load, 1.0, self.guess if self.last is None else self.last.guess)
+                    self.accept(s)
+                    self.entry_end(s, steps=1, turns=0)
+        except NoEquilibrium as exc:
+            e = self.entries[-1]
+            e.converged, e.message = False, str(exc)
+            exc.info["path"] = [x.to_dict() for x in self.entries[1:]]
+            exc.info["state"] = None if self.last is None else (self.last.attempt, self.last.P)
+            raise
+        s = self.last
+        return s.attempt, s.verdict, s.P, self.entries[1:]
+
+    def entry_begin(self, i: int, load: tuple) -> None:
+        self.entries.append(PathEntry(index=i, strain=load[0], t_cold=load[1], t_hot=load[2]))
+
+    def entry_end(self, s: _State, steps: int, turns: int) -> None:
+        q = chain.chain_quantities(s.attempt.w, s.attempt.T, s.P, s.c)
+        e = self.entries[-1]
+        e.converged, e.force, e.heat = True, float(q["force"]), float(q["heat"])
+        e.steps, e.turns, e.dissipated = steps, turns, self.dissipated(s)
+        # the energy the contacts would give back: the law's potential under the updated history
+        c = dict(s.c["law_constants"], **self.history)
+        e.energy = float(np.sum(chain.material_constants(s.P)["half"] * self.law.energy(s.gamma, c)))
+
+    def where(self, i: int, a: tuple, b: tuple, lam: float) -> str:
+        load = tuple(x + lam * (y - x) for x, y in zip(a, b))
+        moved = [k for k, x, y in zip(KEYS, a, b) if x != y] or list(KEYS)
+        what = "the load from the reference state" if i == 0 else f"path entry {i}"
+        at = ", ".join(f"{k} = {v:.6g}" for k, v in zip(KEYS, load) if k in moved)
+        return (f"on {what} ({', '.join(f'{k} {x:.6g} -> {y:.6g}' for k, x, y in zip(KEYS, a, b) if k in moved)}), "
+                f"at {at} ({100 * lam:.3g} % of the way)")
+
+    def leg(self, i: int, a: tuple, b: tuple) -> None:
+        """Follow one straight leg from load ``a`` (the current state) to load ``b``."""
+        self.entry_begin(i, b)
+        at = lambda lam: tuple(x + lam * (y - x) for x, y in zip(a, b))
+        lam, step, steps, turns = 0.0, 1.0, 0, 0
+        rechecks, bad, failure = 0, math.inf, None  # bad: the smallest fraction of the leg known to fail
+        while lam < 1.0:
+            if bad - lam <= MIN_STEP:
+                raise self.lost(i, a, b, lam, failure)
+            end_lam = min(1.0, lam + step)
+            if end_lam >= bad:  # bisect towards where the leg stops being followable
+                end_lam = 0.5 * (lam + bad)
+            guess = self.guess if self.last is None else self.last.guess
+            try:
+                end = self.solve_at(at(end_lam), end_lam, guess)
+                if i == 0 and lam == 0.0 and end_lam == 1.0 and not self.yielded_anywhere(end):
+                    samples = []  # the elastic first load: path-independent (module docstring)
+                else:
+                    samples = self.samples(at, lam, end_lam, end)
+            except NoEquilibrium as exc:
+                bad, failure = end_lam, exc
+                continue
+            turn = self.turn(at, lam, end_lam, samples, end) if samples and rechecks < 3 else None
+            if turn is not None:
+                # cut the step at the turn and check the shorter step again (another contact may turn earlier)
+                step, rechecks = turn - lam, rechecks + 1
+                turns += 1
+                continue
+            self.accept(end)
+            steps += 1
+            rechecks = 0
+            step = min(1.0, 2 * (end_lam - lam))
+            lam = end_lam
+        self.entry_end(self.last, steps, turns)
+
+    def samples(self, at, lam: float, end_lam: float, end: _State) -> list[_State]:
+        """Frozen-history states inside the step: its midpoint and just before its end."""
+        out = []
+        for t in (lam + 0.5 * (end_lam - lam), end_lam - 0.02 * (end_lam - lam)):
+            out.append(self.solve_at(at(t), t, end.guess))
+        return out
+
+    def turn(self, at, lam: float, end_lam: float, samples: list[_State], end: _State) -> float | None:
+        """The fraction of the leg where a contact turns from plastic loading to unloading inside the
+        step, located to TURN_TOL; None if none does."""
+        H = self.history[self.law.history[0]]
+        inner = np.max([s.gamma for s in samples], axis=0)
+        top = np.maximum(end.gamma, H)
+        excess = (inner - top) / np.maximum(np.abs(end.gamma), 1e-300)
+        yielded = np.zeros(len(H), dtype=bool)
+        for s in samples:
+            yielded |= np.asarray(self.law.yielded(s.gamma, s.c["law_constants"]), dtype=bool)
+        excess = np.where(yielded, excess, -np.inf)
+        j = int(np.argmax(excess))
+        if not excess[j] > TURN_THRESHOLD:
+            return None
+        pts = sorted([(lam, self.last)] + [(s.lam, s) for s in samples] + [(end_lam, end)], key=lambda p: p[0])
+        vals = [p[1].gamma[j] if p[1] is not None else -np.inf for p in pts]
+        k = int(np.argmax(vals[1:-1])) + 1
+        lo, mid, hi = pts[k - 1][0], pts[k], pts[k + 1][0]
+        return self.peak(at, j, lo, mid, hi)
+
+    def peak(self, at, j: int, lo: float, mid: tuple, hi: float) -> float:
+        """Golden-section search for the largest overlap of contact ``j`` on (lo, hi), frozen history."""
+        x, s = mid
+        best = (x, s)
+        while hi - lo > TURN_TOL:
+            # probe the larger side
+            if hi - x > x - lo:
+                y = x + (1 - _GOLD) * (hi - x)
+                sy = self.solve_at(at(y), y, best[1].guess)
+                if sy.gamma[j] > s.gamma[j]:
+                    lo, x, s = x, y, sy
+                else:
+                    hi = y
+            else:
+                y = x - (1 - _GOLD) * (x - lo)
+                sy = self.solve_at(at(y), y, best[1].guess)
+                if sy.gamma[j] > s.gamma[j]:
+                    hi, x, s = x, y, sy
+                else:
+                    lo = y
+            best = (x, s)
+        return x
+
+    def lost(self, i: int, a: tuple, b: tuple, lam: float, exc: NoEquilibrium) -> NoEquilibrium:
+        """The error for a leg that cannot be followed past ``lam``: where, and (if the chain came loose) which contact."""
+        where = self.where(i, a, b, lam)
+        info = dict(exc.info)
+        if isinstance(exc, ContactLost) or "loose" in str(exc) or "frees the chain" in str(exc):
+            first = ""
+            if self.last is not None:
+                c = self.last.c
+                slack = self.law.overlap(0 * c["F"], c["law_constants"]) if self.law.has(contacts.INVERTIBLE) \
+                    else np.zeros_like(c["gamma"])
+                margin = (c["gamma"] - slack) / np.maximum(np.abs(c["gamma"]), 1e-300)
+                j = int(np.argmin(margin))
+                first = (f"; contact {methods.contact_name(j, self.scene.n)} is the first to open (every contact "
+                         f"carries the one chain force, which falls to 0)")
+                info["contact"] = j
+            return ContactLost(f"contact lost {where}: the chain comes loose from the walls{first} ({exc})", **info)
+        return ConvergenceError(f"the load path could not be followed {where}: {exc}", **info)
