@@ -26,8 +26,10 @@ the answer is the last entry's, whatever the path.
 
 Assumption, for speed: a first leg whose end state has no yielded contact
 is taken in one step (the proportional load from the reference state makes
-the overlaps grow monotonically), so an elastic scene costs one solve under
-either law.
+the overlaps grow monotonically), and solved with the law's elastic range
+(``ContactLaw.elastic_range``: Hertz for Thornton-Ning) and its fast paths,
+then verified under the law itself; so an elastic scene costs about what it
+costs under the elastic law.
 """
 from __future__ import annotations
 
@@ -180,8 +182,14 @@ class _Follower:
         loads = [(sc.strain, sc.t_cold, sc.t_hot)] + list(sc.path_states())
         try:
             if self.law.history:
-                start = (0.0, sc.t_ref, sc.t_ref)
-                for i, load in enumerate(loads):
+                start, first = (0.0, sc.t_ref, sc.t_ref), 0
+                elastic = self.elastic_first_load(loads[0])
+                if elastic is not None:
+                    self.entry_begin(0, loads[0])
+                    self.accept(elastic)
+                    self.entry_end(elastic, steps=1, turns=0)
+                    start, first = loads[0], 1
+                for i, load in enumerate(loads[first:], start=first):
                     self.leg(i, start, load)
                     start = load
             else:
@@ -198,6 +206,30 @@ class _Follower:
             raise
         s = self.last
         return s.attempt, s.verdict, s.P, self.entries[1:]
+
+    def elastic_first_load(self, load: tuple) -> _State | None:
+        """The [load] state solved with the law's elastic range (Hertz) and its fast paths, if no contact
+        of it has yielded; else None (the plastic path is followed)."""
+        if self.law.elastic_range is None:
+            return None
+        sc = self.scene
+        cached = sc.__dict__.get("_elastic_range")
+        if cached is None:
+            el = sc.replace({"model.contact": self.law.elastic_range})
+            cached = (el, chain.parameters(el, chain.scales_for(el)))
+            object.__setattr__(sc, "_elastic_range", cached)
+        el, P_el = cached
+        try:
+            a = methods.run(self.method, el, P_el, dict(self.opts))
+        except NoEquilibrium:
+            return None
+        P = self.params(load)
+        verdict = methods.verify(a.w, a.T, P, self.tol)  # under this law, with its scales
+        ok, c = verdict[0], verdict[3]
+        if not ok or np.any(self.law.yielded(c["gamma"], c["law_constants"])):
+            return None
+        a.verified = verdict
+        return _State(1.0, P, a, verdict, c)
 
     def entry_begin(self, i: int, load: tuple) -> None:
         self.entries.append(PathEntry(index=i, strain=load[0], t_cold=load[1], t_hot=load[2]))

@@ -51,6 +51,9 @@ class ContactLaw:
     power: float | None = None
     material_fields: tuple[str, ...] = ()
     history: tuple[str, ...] = ()
+    #: The elastic law this one equals while no contact has yielded (e.g. "hertz"), or None: a state
+    #: with no contact beyond yield may be solved with it, and its fast paths.
+    elastic_range: str | None = None
 
     def has(self, *capabilities: str) -> bool:
         """True if the law offers every one of ``capabilities`` (what a fast path declares it needs)."""

@@ -90,6 +90,7 @@ class ThorntonNing(ContactLaw):
     power = None
     material_fields = ("p_y",)
     history = ("gamma_max",)
+    elastic_range = "hertz"  # below gamma_y, on first loading, the contact is Hertz's
 
     def force(self, gamma, c: ContactConstants):
         b = _Branches(c)
