@@ -23,8 +23,9 @@ COLUMNS = {
     "fig6": ["material", "particle", "X", "T_pma", "T_cma", "u_nd_pma", "u_nd_cma"],
     "fig7": ["h_wall", "strain", "particle", "X", "u_nd_pma", "u_nd_cma"],
     "fig8": ["strain", "dT", "max_diff_u_nd", "particle", "max_diff_u"],
+    "cycling": ["material", "contact", "step", "cycle", "t_hot", "force", "heat", "converged"],
 }
-TEXT_COLUMNS = {"material"}
+TEXT_COLUMNS = {"material", "contact"}
 
 
 @pytest.fixture(scope="module")
@@ -45,11 +46,12 @@ def col(rows, name):
 
 
 def test_registry_and_scene_files():
-    assert list(STUDIES) == [f"fig{i}" for i in range(2, 9)]
+    assert list(STUDIES) == [f"fig{i}" for i in range(2, 9)] + ["cycling"]
     for name, (fn, text) in STUDIES.items():
         assert callable(fn) and text and "\n" not in text
         s = thermoopt.Scene.from_toml(PROBLEMS / f"{name}.toml")
-        assert s.title.startswith(f"Fig. {name[3:]}") and s.n == 10 and s.radius[0] == 1e-3
+        assert s.n == 10 and s.radius[0] == 1e-3
+        assert s.title.startswith(f"Fig. {name[3:]}" if name.startswith("fig") else name.capitalize())
 
 
 @pytest.mark.parametrize("name", list(COLUMNS))
@@ -194,3 +196,25 @@ def test_cli_writes_both_files_with_a_changed_scene(tmp_path, capsys):
     args = _cli().parse_args(["study", "fig6", "--out", str(tmp_path / "file"), "--quick", "--quiet"])
     with pytest.raises(InvalidScene, match="not a directory"):
         args.func(args)
+
+
+def test_cycling_plastic_set_and_elastic_return(outputs):
+    rows = outputs["cycling"][2]
+    for mat in ("SS304", "Al", "PTFE"):
+        for law in ("thornton-ning", "hertz"):
+            f = np.array([float(r["force"]) for r in rows if r["material"] == mat and r["contact"] == law])
+            assert np.all(np.isfinite(f))
+            if law == "hertz":
+                assert f[-1] == pytest.approx(f[0], rel=1e-9)  # elastic: back where it started
+            else:
+                assert f[-1] < 0.9 * f[0]  # the plastic set: less force after heating and cooling back
+        plastic = [float(r["force"]) for r in rows if r["material"] == mat and r["contact"] == "thornton-ning"]
+        elastic = [float(r["force"]) for r in rows if r["material"] == mat and r["contact"] == "hertz"]
+        assert plastic[0] < elastic[0]
+
+
+def test_paper_figures_say_their_contacts_are_elastic():
+    from thermoopt.studies import _style
+
+    s = thermoopt.Scene.from_toml(PROBLEMS / "fig3.toml")
+    assert "elastic Hertz contacts" in _style.caption(s)

@@ -19,6 +19,7 @@ from typing import Callable
 
 from ..errors import InvalidScene
 from ._base import PROBLEMS, Study, load_scene
+from ._cycling import cycling
 from ._fig2 import fig2
 from ._fig5 import fig5
 from ._profiles import fig6, fig7, fig8
@@ -33,10 +34,11 @@ STUDIES: dict[str, tuple[Callable[..., Study], str]] = {
     "fig6": (fig6, "non-dimensional displacement per particle for SS304, Al and PTFE"),
     "fig7": (fig7, "non-dimensional displacement against position, strains 1-10 %, h_w = 1 and 1e7"),
     "fig8": (fig8, "largest PMA-CMA difference of displacement profiles over strain x dT"),
+    "cycling": (cycling, "force and heat over heat-cool cycles, plastic (Thornton-Ning) against elastic, 3 materials"),
 }
 
 __all__ = ["STUDIES", "PROBLEMS", "Study", "run_study", "add_cli",
-           "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8"]
+           "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "cycling"]
 
 
 def _check_name(name: str) -> None:

@@ -92,6 +92,9 @@ def caption(scene, *, strain: bool = False, dT: bool = False, h: bool = True, ma
     if h:
         parts.append(f"h$_w$ = {h_text(scene.h_cold)} W/m²K")
     parts.append(f"CMA c$_σ$ = {scene.cma_options['c_sigma']}")
+    # the paper's model: say so, since its contacts are far beyond yield (docs/studies.md)
+    parts.append("elastic Hertz contacts (yield not modelled)" if scene.contact == "hertz"
+                 else f"{scene.contact} contacts")
     return ", ".join(parts)
 
 
