@@ -180,3 +180,35 @@ def test_p_y_input():
                                             "model": {"contact": "hertz"}}).p_y))
     mixed = Scene.from_dict({**base, "chain": {**base["chain"], "materials": ["Al", "PTFE"]}})
     assert list(mixed.p_y) == [LIBRARY["Al"].p_y, LIBRARY["PTFE"].p_y]
+
+
+def test_sensitivity_to_p_y_at_frozen_history():
+    """On the loading branch F = F_y + pi p_y R* (gamma - gamma_y): dF/dp_y at fixed overlaps, in closed form."""
+    s = _scene("Al", strain=0.01)
+    r = thermoopt.solve(s)
+    m = LIBRARY["Al"]
+    Eg, Rs, g = m.E / (2 * (1 - m.nu**2)), 0.5e-3, 2e-3 * 0.01
+    g_y = tn.yield_overlap(Eg, Rs, m.p_y)
+    # uniform T, walls fixed: the overlaps stay 2 R eps, so dF/dp_y is the law's partial derivative
+    dF = 3 * tn.yield_force(Eg, Rs, m.p_y) / m.p_y + math.pi * Rs * (g - g_y) - math.pi * m.p_y * Rs * 2 * g_y / m.p_y
+    assert r.sensitivity("force", "chain.p_y") == pytest.approx(dF, rel=1e-6)
+    with pytest.raises(InvalidScene, match="chain.p_y"):
+        thermoopt.solve(_scene("Al", "hertz")).sensitivity("force", "chain.p_y")
+
+
+def test_fit_recovers_p_y_of_one_material():
+    """A mixed chain under the plastic law: equal forces, so the overlaps (and displacements) tell p_y apart."""
+    from thermoopt import inverse
+
+    def mixed(p_y_al):
+        return Scene.from_dict({"chain": {"n": 6, "radius": 1e-3, "materials": [
+            "SS304", {"name": "Al", "E": 70e9, "nu": 0.33, "k": 237.0, "alpha": 23.6e-6, "p_y": p_y_al}]},
+            "load": {"strain": 0.01, "t_cold": 300.0, "t_hot": 400.0, "h_wall": 1e6},
+            "model": {"contact": "thornton-ning"}})
+
+    truth = thermoopt.solve(mixed(4.4e8))
+    data = {"particle": list(range(1, 7)), "u": [float(v) for v in truth.u]}
+    f = inverse.fit(mixed(2e8), data, ["p_y:Al"])
+    assert f.converged and abs(f.params["p_y:Al"] / 4.4e8 - 1) < 1e-5
+    with pytest.raises(InvalidScene, match="p_y"):
+        inverse.fit(_scene("Al", "hertz"), data, ["p_y"])

@@ -18,31 +18,33 @@ from . import chain, system as casadi_system
 from .errors import InvalidScene
 
 PARAMETERS = ("load.strain", "load.t_cold", "load.t_hot", "load.t_ref", "load.h_cold", "load.h_hot",
-              "load.h_wall", "chain.radius", "chain.E", "chain.nu", "chain.k", "chain.alpha")
+              "load.h_wall", "chain.radius", "chain.E", "chain.nu", "chain.k", "chain.alpha", "chain.p_y")
 QUANTITIES = casadi_system.SCALAR_QUANTITIES + casadi_system.VECTOR_QUANTITIES
 VECTOR_LAST = casadi_system.VECTOR_QUANTITIES[-1]
 
 
-def parameter_columns(name: str, n: int, perfect: tuple[bool, bool]) -> list[int]:
+def parameter_columns(name: str, n: int, perfect: tuple[bool, bool], law: str = "hertz") -> list[int]:
     """Columns of the CasADi parameter vector that ``name`` moves together.
 
     ``chain.X`` moves every particle's X; ``chain.X[m]`` only particle m (1-based).
+    X is one of ``chain.ARRAYS`` or a material field of the contact ``law`` (``p_y``).
     A perfect wall's h has no column (its derivative is zero).
     """
-    m = re.fullmatch(r"chain\.(radius|E|nu|k|alpha)\[(\d+)\]", name)
-    if m:
+    per_particle = chain.ARRAYS + chain.law_arrays(law)[0]  # the layout of chain.parameter_vector
+    m = re.fullmatch(r"chain\.(\w+)\[(\d+)\]", name)
+    if m and m.group(1) in per_particle:
         i = int(m.group(2))
         if not 1 <= i <= n:
             raise InvalidScene(f"particle index {i} in {name!r} out of range 1..{n}", key=name)
-        off = len(chain.SCALARS) + chain.ARRAYS.index(m.group(1)) * n
+        off = len(chain.SCALARS) + per_particle.index(m.group(1)) * n
         return [off + i - 1]
     if name.startswith("chain."):
         field = name.split(".", 1)[1]
-        if field in chain.ARRAYS:
-            off = len(chain.SCALARS) + chain.ARRAYS.index(field) * n
+        if field in per_particle:
+            off = len(chain.SCALARS) + per_particle.index(field) * n
             return list(range(off, off + n))
     if name == "load.h_wall":
-        return parameter_columns("load.h_cold", n, perfect) + parameter_columns("load.h_hot", n, perfect)
+        return parameter_columns("load.h_cold", n, perfect, law) + parameter_columns("load.h_hot", n, perfect, law)
     if name.startswith("load."):
         field = name.split(".", 1)[1]
         if field in ("h_cold", "h_hot"):
@@ -79,7 +81,7 @@ def sensitivities(result, quantities, parameters) -> dict:
     z = chain.join(w, T, P)
     p = chain.parameter_vector(P)
     rp, dq = casadi_system.directional_functions(sys)
-    cols = {name: parameter_columns(name, n, perfect) for name in parameters}
+    cols = {name: parameter_columns(name, n, perfect, law) for name in parameters}
     Jz = sys.jac_z(z, p)
     lin = ca.Linsol("ift", "csparse", Jz.sparsity())
     lin.sfact(Jz)

@@ -34,11 +34,12 @@ _KINDS = {
     "alpha": dict(log=False, bounds=(-1e-3, 1e-3), unit_scale=None, floor=1e-6, spread=0.5, unit="1/K"),
     "nu": dict(log=False, bounds=(-0.99, 0.499), unit_scale=0.1, floor=0.01, spread=1.0, unit=""),
     "t_ref": dict(log=False, bounds=(1.0, 1e4), unit_scale=10.0, floor=1.0, spread=2.0, unit="K"),
+    "p_y": dict(log=True, bounds=(1e4, 1e11), spread=math.log(3.0), unit="Pa"),
 }
 _SCALAR_FIELDS = {"h_wall": ("h_cold", "h_hot"), "h_cold": ("h_cold",), "h_hot": ("h_hot",),
                   "t_ref": ("t_ref",), "strain": ("strain",)}
-_ARRAY_FIELDS = ("alpha", "E", "k", "nu")
-FREE_NAMES = ("h_wall", "h_cold", "h_hot", "alpha", "E", "k", "nu", "t_ref", "strain")
+_ARRAY_FIELDS = ("alpha", "E", "k", "nu", "p_y")
+FREE_NAMES = ("h_wall", "h_cold", "h_hot", "alpha", "E", "k", "nu", "p_y", "t_ref", "strain")
 _NAME_RE = re.compile(r"^(?:load\.|chain\.)?(\w+)(?::(.+)|\[(\d+)\])?$")
 
 
@@ -91,6 +92,9 @@ def parse_free(scene: Scene, names: Sequence[str], bounds: Mapping[str, Sequence
         names = [names]
     if not names:
         raise InvalidScene("no free parameter given; name at least one of " + ", ".join(FREE_NAMES), key="free")
+    if getattr(scene, "load_path", ()):
+        raise InvalidScene("a fit compares the [load] state loaded from the reference state; it follows no "
+                           "load.path (remove it)", key="load.path")
     bounds = dict(bounds or {})
     out, used = [], {}
     for raw in names:
@@ -102,6 +106,10 @@ def parse_free(scene: Scene, names: Sequence[str], bounds: Mapping[str, Sequence
                                + f" (allowed: {', '.join(FREE_NAMES)}; per material 'alpha:NAME', per particle "
                                  "'alpha[m]', for alpha, E, k, nu)", key="free")
         material, particle = m.group(2), m.group(3)
+        if base not in ("h_wall", "h_cold", "h_hot", "t_ref", "strain") and base not in chain.ARRAYS \
+                and base not in chain.law_arrays(scene.contact)[0]:
+            raise InvalidScene(f"free parameter {raw!r}: {base} does not enter the model.contact = "
+                               f"{scene.contact!r} law (p_y is the thornton-ning law's)", key="free")
         if base in _SCALAR_FIELDS:
             if material or particle:
                 raise InvalidScene(f"free parameter {raw!r}: only alpha, E, k and nu take a material or particle "
@@ -215,16 +223,17 @@ def base_parameters(scene: Scene, free: Sequence[FreeParameter]) -> dict:
     return base
 
 
-def selection_matrix(free: Sequence[FreeParameter], n: int) -> np.ndarray:
+def selection_matrix(free: Sequence[FreeParameter], n: int, law: str = "hertz") -> np.ndarray:
     """S (n_p x k): column j adds free parameter j's value to every entry of the parameter vector it sets."""
     n_s = len(chain.SCALARS)
-    S = np.zeros((n_s + len(chain.ARRAYS) * n, len(free)))
+    per_particle = chain.ARRAYS + chain.law_arrays(law)[0]  # the layout of chain.parameter_vector
+    S = np.zeros((chain.parameter_count(n, law), len(free)))
     for j, p in enumerate(free):
         if p.field is None:
             for t in p.targets:
                 S[chain.SCALARS.index(t), j] = 1.0
         else:
-            off = n_s + chain.ARRAYS.index(p.field) * n
+            off = n_s + per_particle.index(p.field) * n
             S[[off + i for i in p.targets], j] = 1.0
     return S
 
@@ -242,7 +251,8 @@ def parameter_mapping(base: dict, free: Sequence[FreeParameter], values) -> dict
             P[p.field] = arr
     view = types.SimpleNamespace(n=len(base["radius"]), dT=P["t_hot"] - P["t_cold"],
                                  **{k: P[k] for k in ("strain", "t_cold", "t_hot", "t_ref", "h_cold", "h_hot")},
-                                 **{k: P[k] for k in chain.ARRAYS})
+                                 **{k: P[k] for k in chain.ARRAYS + chain.law_arrays(P["law"])[0]},
+                                 contact=P["law"].name)
     sc = chain.scales_for(view)
     P.update(F_s=sc.F_s, Q_s=sc.Q_s, ell=sc.ell, T_s=sc.T_s)
     return P
@@ -277,5 +287,6 @@ def fitted_scene_for(scene: Scene, params: list[FreeParameter], values) -> Scene
             for key in ("material", "materials", *_ARRAY_FIELDS):
                 chain_tab.pop(key, None)
             chain_tab["materials"] = [{"name": scene.material_names[i],
-                                       **{f: float(arrays[f][i]) for f in _ARRAY_FIELDS}} for i in range(scene.n)]
+                                       **{f: float(arrays[f][i]) for f in _ARRAY_FIELDS
+                                          if math.isfinite(arrays[f][i])}} for i in range(scene.n)]
     return Scene.from_dict(data, source=scene.source)

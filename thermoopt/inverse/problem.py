@@ -58,7 +58,7 @@ class _Problem:
         self.iT = meas.particle_T - 1
         self.d = np.concatenate([meas.u, meas.T])
         self.mu = len(meas.u)
-        self.S = selection_matrix(free, self.n)
+        self.S = selection_matrix(free, self.n, scene.contact)
         self.law = scene.contact
         self.kernel, self.dr_dtheta = _kernels(self.n, self.perfect, self.law, self.S.tobytes(), self.S.shape)
         self.strain_col = [j for j, p in enumerate(free) if p.field is None and "strain" in p.targets]
