@@ -215,3 +215,54 @@ def test_bad_path_entries_are_one_line_errors():
         assert "\n" not in str(exc.value)
     with pytest.raises(InvalidScene, match="did you mean 't_hot'"):
         scene(path=[{"t_hto": 900.0}])
+
+
+def test_a_turn_inside_a_step_is_located_and_cut(monkeypatch):
+    """A contact whose overlap peaks inside a leg: the step is cut at the peak, and gamma_max is the peak.
+
+    Chains with straight legs turn at the corners of a path; the interior case is checked here on
+    states whose overlaps follow a known function of the leg fraction (frozen history does not matter).
+    """
+    from thermoopt import paths
+
+    s = scene(n=2)
+    P = thermoopt.solve.__globals__["scene_parameters"](s)
+    follower = paths._Follower(s, P, dict(s.solve_options))
+    real = follower.solve_at(paths.KEYS and (0.02, 300.0, 300.0), 1.0, None)
+    g0 = real.gamma.copy()
+    peak_at = 0.3141
+    bump = lambda lam: g0 * (1 + 0.05 * (1 - ((lam - peak_at) / 0.7) ** 2))  # contact overlaps peak at peak_at
+    calls = []
+
+    def fake_solve_at(load, lam, guess):
+        calls.append(lam)
+        st = paths._State(lam, real.P, real.attempt, real.verdict, dict(real.c, gamma=bump(lam)))
+        return st
+
+    monkeypatch.setattr(follower, "solve_at", fake_solve_at)
+    follower.accept(paths._State(0.0, real.P, real.attempt, real.verdict, dict(real.c, gamma=bump(0.0))))
+    follower.leg(1, (0.02, 300.0, 300.0), (0.02, 300.0, 300.0))
+    H = follower.history["gamma_max"]
+    np.testing.assert_allclose(H, bump(peak_at), rtol=1e-11)  # the peak, not the end value
+    assert follower.entries[-1].turns >= 1 and follower.entries[-1].steps >= 2
+    assert min(abs(c - peak_at) for c in calls) < paths.TURN_TOL
+
+
+def test_sweep_and_summary_under_the_plastic_law(tmp_path):
+    """The batch fast path declines the plastic law (by its capabilities); every row is solved one by one."""
+    f = tmp_path / "tn.toml"
+    f.write_text('[chain]\nn = 4\nradius = 1e-3\nmaterial = "Al"\n[model]\ncontact = "thornton-ning"\n'
+                 '[load]\nstrain = 0.01\nt_cold = 300.0\nt_hot = 400.0\n[sweep]\n"load.strain" = [0.01, 0.02]\n')
+    out = tmp_path / "r.csv"
+    p = subprocess.run([sys.executable, "-m", "thermoopt", "sweep", str(f), "--out", str(out)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    import csv
+
+    rows = list(csv.DictReader(open(out)))
+    for row, eps in zip(rows, (0.01, 0.02)):
+        direct = thermoopt.solve(Scene.from_toml(f).without_sweep().replace({"load.strain": eps}))
+        assert row["converged"].lower() == "true"
+        assert float(row["force"]) == pytest.approx(direct.force, rel=1e-9)
+    r = thermoopt.solve(scene(path=PATH))
+    assert "path entry" in r.summary() and len(r.summary().splitlines()) > len(PATH)

@@ -172,7 +172,7 @@ class _Follower:
         return float(np.sum(mc["half"] * self.law.dissipation(self.history[self.law.history[0]], c)))
 
     def accept(self, s: _State) -> None:
-        new = self.law.update_history(s.gamma, s.c["law_constants"])
+        new = self.law.update_history(s.gamma, dict(s.c["law_constants"], **self.history))
         self.history = {h: np.asarray(v, dtype=float) for h, v in new.items()}
         self.last = s
 

@@ -139,6 +139,11 @@ class Result:
         lines.append("  particle      T (K)      u_nd")
         for i in idx:
             lines.append(f"  {i + 1:8d} {q['T'][i]:10.4f} {q['u_nd'][i]:9.5f}")
+        if self.path:
+            lines.append("  path entry   strain    t_cold     t_hot      force (N)     heat (W)")
+            for k, e in enumerate(self.path, start=1):
+                lines.append(f"  {k:10d} {e['strain']:8.5g} {e['t_cold']:9.5g} {e['t_hot']:9.5g} "
+                             f"{e['force']:14.6g} {e['heat']:12.6g}")
         for w in self.warnings:
             lines.append(f"warning: {w}")
         return "\n".join(lines)
