@@ -266,3 +266,10 @@ def test_sweep_and_summary_under_the_plastic_law(tmp_path):
         assert float(row["force"]) == pytest.approx(direct.force, rel=1e-9)
     r = thermoopt.solve(scene(path=PATH))
     assert "path entry" in r.summary() and len(r.summary().splitlines()) > len(PATH)
+
+
+def test_a_path_beyond_the_validity_range_says_so_in_one_line():
+    r = thermoopt.solve(scene(path=[{"strain": 0.03}, {"strain": 0.0295}], materials=("Al",)))
+    lines = [w for w in r.warnings if "load path leaves" in w]
+    assert len(lines) == 1 and "path entry 1" in lines[0] and "\n" not in lines[0]
+    assert r.path[0]["a_over_R"] > 0.1

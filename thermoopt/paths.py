@@ -70,12 +70,13 @@ class PathEntry:
     turns: int = 0
     dissipated: float | None = None
     energy: float | None = None
+    a_over_R: float | None = None
     message: str = ""
 
     def to_dict(self) -> dict:
         out = {"force": self.force, "heat": self.heat, "converged": self.converged, "strain": self.strain,
                "t_cold": self.t_cold, "t_hot": self.t_hot, "steps": self.steps, "turns": self.turns,
-               "dissipated": self.dissipated, "energy": self.energy}
+               "dissipated": self.dissipated, "energy": self.energy, "a_over_R": self.a_over_R}
         if self.message:
             out["message"] = self.message
         return out
@@ -242,6 +243,8 @@ class _Follower:
         # the energy the contacts would give back: the law's potential under the updated history
         c = dict(s.c["law_constants"], **self.history)
         e.energy = float(np.sum(chain.material_constants(s.P)["half"] * self.law.energy(s.gamma, c)))
+        R = s.c["R"]  # the largest contact radius over the smaller sphere: the validity measure of MODEL.md
+        e.a_over_R = float(np.max(s.c["a"] / np.concatenate(([R[0]], np.minimum(R[:-1], R[1:]), [R[-1]]))))
 
     def where(self, i: int, a: tuple, b: tuple, lam: float) -> str:
         load = tuple(x + lam * (y - x) for x, y in zip(a, b))

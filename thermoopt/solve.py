@@ -76,7 +76,7 @@ def solve(scene: Scene, **options) -> Result:
             return out
         raise
     warnings = list(attempt.notes) + ([why] if why else []) + validity_warnings(scene, c, opts["validity"]) \
-        + yielding.warnings(scene, P, c)
+        + yielding.warnings(scene, P, c) + path_validity_warnings(entries, opts["validity"])
     q = chain.chain_quantities(attempt.w, attempt.T, P, c)
     result = Result(scene=scene, converged=True, method=attempt.method, model=attempt.model,
                     iterations=attempt.iterations, residual=res, wall_time=0.0, warnings=warnings,
@@ -115,3 +115,13 @@ def validity_warnings(scene, c: dict, bound: float) -> list[str]:
                 f"{methods.contact_name(j, scene.n)}; {n_out} of {len(ratio)} contacts above the bound "
                 f"{bound:g}, set by solve.validity); small strain and low Biot number (2a/(pi R) << 1) are assumed"]
     return []
+
+
+def path_validity_warnings(entries, bound: float) -> list[str]:
+    """One line when a state along the load path (not only the last) has a contact beyond a/R = ``bound``."""
+    out = [(e.a_over_R, k) for k, e in enumerate(entries, start=1) if e.a_over_R is not None and e.a_over_R > bound]
+    if not out:
+        return []
+    worst, k = max(out)
+    return [f"the load path leaves the model's validity range: a/R up to {worst:.3g} at path entry {k} "
+            f"({len(out)} of {len(entries)} entries above the bound {bound:g}, set by solve.validity)"]
