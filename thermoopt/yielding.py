@@ -13,20 +13,19 @@ from . import chain, contacts
 from .contacts.thornton_ning import peak_pressure
 
 
-def pressure_ratio(P: dict, c: dict) -> np.ndarray:
-    """p0 / p_y (dimensionless) of every contact (N+1, cold wall first); NaN where p_y is unknown.
+def contact_p_y(p_y: np.ndarray) -> np.ndarray:
+    """p_y (Pa) of every contact from the particles' (N+1, cold wall first); NaN where either side is unknown.
 
     A pair takes the smaller p_y of its two materials, a wall contact its
     particle's (the ghost is the same material), as the Thornton-Ning law does.
     """
-    p_y = np.asarray(P.get("p_y", np.full(len(P["radius"]), np.nan)), dtype=float)
-    pair = np.concatenate(([p_y[0]], np.fmin(p_y[:-1], p_y[1:]) if len(p_y) > 1 else [], [p_y[-1]]))
-    # fmin above skips one unknown side; a contact yields at the known, smaller one only if both are known
-    if len(p_y) > 1:
-        both = np.isfinite(p_y[:-1]) & np.isfinite(p_y[1:])
-        pair[1:-1] = np.where(both, pair[1:-1], np.nan)
-    p0 = peak_pressure(c["E_star"], c["R_star"], c["a"])
-    return p0 / pair
+    p_y = np.asarray(p_y, dtype=float)
+    return np.concatenate(([p_y[0]], np.minimum(p_y[:-1], p_y[1:]), [p_y[-1]]))  # minimum keeps NaN
+
+
+def pressure_ratio(p_y_contacts: np.ndarray, c: dict) -> np.ndarray:
+    """p0 / p_y (dimensionless) of every contact: Hertz's peak pressure over the limiting pressure."""
+    return peak_pressure(c["E_star"], c["R_star"], c["a"]) / p_y_contacts
 
 
 def warnings(scene, P: dict, c: dict) -> list[str]:
@@ -34,10 +33,15 @@ def warnings(scene, P: dict, c: dict) -> list[str]:
     law = chain.law_of(P)
     if not law.has(contacts.ELASTIC):
         return []  # a law that models yield needs no warning about it
-    p_y = getattr(scene, "p_y", None)
-    if p_y is None or not np.any(np.isfinite(p_y)):
+    cached = scene.__dict__.get("_contact_p_y")  # per scene: its materials do not change
+    if cached is None:
+        p_y = getattr(scene, "p_y", None)
+        cached = contact_p_y(p_y) if p_y is not None and np.any(np.isfinite(p_y)) else False
+        object.__setattr__(scene, "_contact_p_y", cached)
+    if cached is False:
         return []
-    ratio = pressure_ratio(dict(P, p_y=p_y), c)
+    with np.errstate(invalid="ignore"):
+        ratio = pressure_ratio(cached, c)
     over = np.isfinite(ratio) & (ratio > 1)
     if not over.any():
         return []
