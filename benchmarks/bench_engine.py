@@ -74,6 +74,39 @@ def profile(n: int, repeats: int, top: int = 14) -> str:
     return f"N = {n}, {repeats} solves: {head}\n{body}"
 
 
+def plastic_rows(quick: bool) -> list[list[str]]:
+    """The Thornton-Ning law beside Hertz on the same scenes: a plastic one, an elastic one, and a cycle path."""
+    def median(sc, k):
+        thermoopt.solve(sc)
+        times = []
+        for _ in range(k):
+            t0 = time.perf_counter()
+            r = thermoopt.solve(sc)
+            times.append(time.perf_counter() - t0)
+        return statistics.median(times), r
+
+    k = 5 if quick else 30
+    rows = []
+    for label, kw in (("plastic scene (STEEL)", STEEL),
+                      ("elastic scene (PTFE, eps = 1e-4, dT = 2 K)", dict(material="PTFE", strain=1e-4, dT=2.0,
+                                                                           h=1e6))):
+        for n in (10, 1000):
+            th, rh = median(scene(n, **kw), k)
+            tp, rp = median(thermoopt.Scene.from_dict({**scene(n, **kw).to_dict(),
+                                                        "model": {"contact": "thornton-ning"}}), k)
+            rows.append([f"thornton-ning, {label}, N = {n}: time per solve (Hertz alongside)", "–",
+                         f"{fmt_time(tp)} ({rp.method}; Hertz {fmt_time(th)}, {rh.method}); F = {rp.force:.4g} N "
+                         f"(Hertz {rh.force:.4g} N)", verdict(None)])
+    cyc = thermoopt.Scene.from_dict({**scene(10, **STEEL).to_dict(), "model": {"contact": "thornton-ning"}})
+    cyc = cyc.replace({"load.t_hot": 300.0, "load.path": [{"t_hot": 300.0 + 5.0 * j} for j in range(1, 11)]
+                       + [{"t_hot": 350.0 - 5.0 * j} for j in range(1, 11)]})
+    tc, rc = median(cyc, 1 if quick else 5)
+    rows.append(["thornton-ning, N = 10, heat-cool path of 20 entries (300 -> 350 -> 300 K)", "–",
+                 f"{fmt_time(tc)} ({fmt_time(tc / 20)} per entry), {sum(e['steps'] for e in rc.path)} steps",
+                 verdict(None)])
+    return rows
+
+
 def rows_for(cfg: Config) -> dict:
     if cfg.quick:
         return {"repeat": 10, "ratios": (30,), "large": (1000,)}
@@ -128,6 +161,8 @@ def run(cfg: Config, ctx: Context, with_profile: bool = True) -> Section:
             unit = "MB" if key == "peak_mb" else "s"
             table.append([f"N = {n:g}: {name}", f"<= {limit:g} {unit}" if limit else "–", shown,
                           verdict(ok if limit else None)])
+    cfg.log("  engine: the plastic law")
+    table.extend(plastic_rows(cfg.quick))
     md = ("Scene: SS304, R = 1 mm, eps = 0.025, dT = 300 K, h_wall = 1e7 W/(m^2 K), default method (auto), "
           "tol = 1e-10; scipy: `scipy.optimize.root(method='hybr')`, finite-difference Jacobian, same scene, "
           "same tolerance, same run (see the peer table). Large N: fresh processes (see scaling).\n\n"
