@@ -343,7 +343,7 @@ class _Follower:
         """The error for a leg that cannot be followed past ``lam``: where, and (if the chain came loose) which contact."""
         where = self.where(i, a, b, lam)
         info = dict(exc.info)
-        if isinstance(exc, ContactLost) or "loose" in str(exc) or "frees the chain" in str(exc):
+        if isinstance(exc, ContactLost):
             first = ""
             if self.last is not None:
                 c = self.last.c
