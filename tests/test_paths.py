@@ -57,7 +57,7 @@ def _contacts(mats, Rref, T, t_ref):
     return out
 
 
-def independent(mats, Rref, load, t_ref, H):
+def independent(mats, Rref, load, t_ref, H, F0=1.0):
     """(F, Q, overlaps) of the chain at load (strain, t_cold, t_hot) with history H, by the (F, Q) march."""
     eps, tc, th = load
     n = len(mats)
@@ -83,7 +83,6 @@ def independent(mats, Rref, load, t_ref, H):
         total = g[0] / 2 + sum(g[1:-1]) + g[-1] / 2
         return [(total - need) / (Rref * eps), (G[-1] * (th - T[-1]) - Q) / max(abs(Q), 1e-3)]
 
-    F0 = 1.0
     y = fsolve(ends, [math.log(F0), 0.0 if th == tc else 0.01], xtol=1e-14)
     F, Q = math.exp(y[0]), y[1]
     T, g, _ = march(F, Q)
@@ -273,3 +272,19 @@ def test_a_path_beyond_the_validity_range_says_so_in_one_line():
     lines = [w for w in r.warnings if "load path leaves" in w]
     assert len(lines) == 1 and "path entry 1" in lines[0] and "\n" not in lines[0]
     assert r.path[0]["a_over_R"] > 0.1
+
+
+def test_reference_hotter_than_the_walls():
+    """t_ref above the walls: the chain contracts while it is compressed from the reference state.
+
+    Along the proportional load both grow together, so the state is the virgin loading at the end.
+    """
+    s = scene(path=(), t_ref=400.0, strain=0.02, materials=("Al",))
+    r = thermoopt.solve(s)
+    # the state is the virgin loading at the final load: one solve with zero history
+    mats = [LIBRARY["Al"]] * s.n
+    F, Q, g = independent(mats, 1e-3, (0.02, 300.0, 300.0), 400.0, np.zeros(s.n + 1), F0=1.3 * r.force)
+    assert r.force == pytest.approx(F, rel=1e-8)
+    # and a load that stays loose is a contact loss at the load itself
+    with pytest.raises(ContactLost):
+        thermoopt.solve(scene(t_ref=400.0, strain=0.001, materials=("Al",)))

@@ -274,6 +274,12 @@ class _Follower:
                 else:
                     samples = self.samples(at, lam, end_lam, end)
             except NoEquilibrium as exc:
+                if isinstance(exc, ContactLost) and self.history_elastic():
+                    # a loose chain that has never yielded remembers nothing: go on past it
+                    if end_lam >= 1.0:
+                        raise self.lost(i, a, b, 1.0, exc) from None
+                    lam = end_lam
+                    continue
                 bad, failure = end_lam, exc
                 continue
             turn = self.turn(at, lam, end_lam, samples, end) if samples and rechecks < 3 else None
@@ -293,8 +299,20 @@ class _Follower:
         """Frozen-history states inside the step: its midpoint and just before its end."""
         out = []
         for t in (lam + 0.5 * (end_lam - lam), end_lam - 0.02 * (end_lam - lam)):
-            out.append(self.solve_at(at(t), t, end.guess))
+            try:
+                out.append(self.solve_at(at(t), t, end.guess))
+            except ContactLost:
+                if not self.history_elastic():
+                    raise
+                # loose there, and nothing yielded before: no history to get wrong
         return out
+
+    def history_elastic(self) -> bool:
+        """True while no contact's largest overlap so far is beyond its yield overlap."""
+        if self.last is None or not self.law.history:
+            return True
+        H = self.history[self.law.history[0]]
+        return not bool(np.any(self.law.yielded(H, self.last.c["law_constants"])))
 
     def turn(self, at, lam: float, end_lam: float, samples: list[_State], end: _State) -> float | None:
         """The fraction of the leg where a contact turns from plastic loading to unloading inside the
