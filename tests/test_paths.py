@@ -189,6 +189,11 @@ def test_heating_and_cooling_back_opens_a_plastic_chain(tmp_path):
     r = thermoopt.solve(s, on_failure="return")
     assert not r.converged and [e["converged"] for e in r.path] == [True, False]
     assert r.path[0]["force"] > 0
+    w, T = r.state  # the last state reached, before the chain came loose
+    from thermoopt import chain as chain_model
+
+    last = chain_model.chain_quantities(w, T, r.params)
+    assert 0 < last["force"] < r.path[0]["force"] and r.params["t_hot"] < 600.0
     # the elastic law comes back to where it started
     h = thermoopt.solve(scene("hertz", path=[{"t_hot": 600.0}, {"t_hot": 300.0}], strain=0.01))
     assert h.force == pytest.approx(thermoopt.solve(scene("hertz", strain=0.01)).force, rel=1e-10)

@@ -51,7 +51,8 @@ class Result:
     reached, ``steps``, ``turns``, ``dissipated``; see ``thermoopt.paths``),
     empty without a path; ``continuation``: the states a continuation visited.
     A result of a scene with a path is its last state (``params`` hold that
-    load and the contacts' history).
+    load and the contacts' history); a failed one keeps the entries reached
+    in ``path``, and the last state reached in ``state`` and ``params``.
     """
 
     scene: Any

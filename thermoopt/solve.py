@@ -73,6 +73,9 @@ def solve(scene: Scene, **options) -> Result:
         if opts["on_failure"] == "return":
             out = Result.failure(scene, exc, method, time.perf_counter() - t0)
             out.path = [e.to_dict() if hasattr(e, "to_dict") else e for e in exc.info.get("path", [])]
+            last = exc.info.get("state")
+            if last is not None:  # the last state the load path reached: (w, T) and its parameters
+                out.state, out.params = (last[0].w, last[0].T), last[1]
             return out
         raise
     warnings = list(attempt.notes) + ([why] if why else []) + validity_warnings(scene, c, opts["validity"]) \
