@@ -127,7 +127,7 @@ class Result:
             return f"no equilibrium ({self.method}): {self.message}"
         q = self.quantities
         lines = [
-            f"{s.title or 'scene'}: {s.describe()}",
+            f"{s.title or 'scene'}: {s.describe()}" + (f", {s.contact} contacts" if s.contact != "hertz" else ""),
             f"solved by {self.method} ({self.model} model) in {self.iterations} iterations, "
             f"{self.wall_time * 1e3:.3g} ms, residual {self.residual:.2e}",
             f"  force  F     = {q['force']:.6g} N",
