@@ -325,7 +325,7 @@ def test_missing_data_file():
     (["h_wall", "h_cold"], r"both set h_cold"),
     (["alpha", "alpha[2]"], r"both set alpha of particle 2"),
     (["alpha[9]"], r"particle 9 is outside 1\.\.6"),
-    (["t_ref:SS304"], r"only alpha, E, k and nu take a material"),
+    (["t_ref:SS304"], r"only alpha, E, k, nu and p_y take a material"),
     ([], r"no free parameter given"),
 ])
 def test_bad_free_parameters(free, match):

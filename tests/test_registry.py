@@ -13,8 +13,8 @@ SCENE = Scene.from_dict({"chain": {"n": 3, "radius": 1e-3, "material": "SS304"},
 def test_every_entry_is_a_scene_key_with_its_text():
     for p in registry.PARAMETERS:
         assert SCHEMA[p.table][p.name] == p.allowed
-        assert all(s in registry.SCALAR_SLOTS + registry.ARRAY_SLOTS for s in p.slots)
-        assert p.per_particle == (p.slots[0] in registry.ARRAY_SLOTS)
+        assert all(s in registry.SCALAR_SLOTS + registry.ARRAY_SLOTS + registry.LAW_SLOTS for s in p.slots)
+        assert p.per_particle == (p.slots[0] in registry.ARRAY_SLOTS + registry.LAW_SLOTS)
 
 
 def test_features_take_their_lists_from_the_registry():
@@ -26,7 +26,8 @@ def test_features_take_their_lists_from_the_registry():
 
 @pytest.mark.parametrize("name", FREE_NAMES)
 def test_fit_defaults_come_from_the_entry(name):
-    (p,) = parse_free(SCENE, [name])
+    scene = SCENE.replace({"model.contact": "thornton-ning"}) if name == "p_y" else SCENE  # p_y is that law's
+    (p,) = parse_free(scene, [name])
     entry = registry.BY_FIT_NAME[name]
     assert (p.lo, p.hi) == entry.bounds and p.log == entry.log and p.unit == entry.unit
 

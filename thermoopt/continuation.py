@@ -78,7 +78,7 @@ def follow(sys, corrector, accept, P_target: dict, name: str, start: float, z: n
                 raise ConvergenceError(
                     f"continuation in {path.key} stalled at {P0[name]:.6g} (target {target:.6g}): "
                     f"the step fell below {min_step:g} of the path; last failure: {why}",
-                    reason="continuation step floor", iterations=total_iter, path=path,
+                    reason="continuation step floor", iterations=total_iter, continuation=path,
                     status=None if verdict is None else verdict.status.name)
     raise ConvergenceError(f"continuation in {path.key} took more than {max_steps} steps",
-                           reason="continuation step limit", iterations=total_iter, path=path)
+                           reason="continuation step limit", iterations=total_iter, continuation=path)

@@ -56,8 +56,11 @@ def start(P: dict, kind: str = "expansion") -> np.ndarray:
         return chain.join(np.zeros(n), np.full(n, P["t_cold"]), P)
     T = reduced.linear_profile(P)
     C = reduced.Constants(P)
-    if C.need(T) > 0:
-        F = 1.0  # any force: state_from_force scales the overlaps to close the gap exactly
+    if C.closes(T):
+        # a power law: any force, since state_from_force scales the overlaps to close the gap exactly;
+        # otherwise the force whose overlaps fill the gap, so that every contact starts on its own branch
+        general = C.law.has(contacts.INVERTIBLE) and not C.law.has(contacts.POWER_LAW)
+        F = C.force_for_length(C.need(T), C.radii(T)) if general else 1.0
     else:
         # the linear profile leaves the chain loose (near contact loss, or alpha < 0):
         # scan the force up from zero for one at which the chain closes (ContactLost if none)
@@ -285,7 +288,7 @@ def auto(scene, P: dict, opts: dict) -> Attempt:
         a = full("newton", scene, P, dict(opts, continuation="dT"))
         a.method = "auto:" + a.method
         return a
-    loose = not reduced.Constants(P).need(reduced.linear_profile(P)) > 0
+    loose = not reduced.Constants(P).closes(reduced.linear_profile(P))
     if len(P["radius"]) <= AUTO_NEWTON_MAX_N and not loose:  # a loose start goes to the scan below, once
         try:
             a = full("fast_newton", scene, P, dict(opts, continuation="none",

@@ -15,8 +15,8 @@ import math
 import numpy as np
 
 from . import contacts, existence
-from .chain import (conductances, effective_radii, half_sum, law_of, linear_profile, material_constants,
-                    thermal_growth)
+from .chain import (conductances, effective_radii, half_sum, law_constants, law_of, linear_profile,
+                    material_constants, thermal_growth)
 from .errors import ContactLost, ConvergenceError
 
 _FIXED_POINT_ITERS = 200
@@ -33,6 +33,7 @@ class Constants:
     def __init__(self, P: dict):
         self.P = P
         mc = material_constants(P)
+        self.mc = mc
         self.E_star, self.k_star = mc["E_star"], mc["k_star"]
         self.growth = P["radius"] * P["alpha"]  # dR/dT (m/K)
         self.L0 = mc["L0"]
@@ -45,11 +46,15 @@ class Constants:
 
     def overlaps(self, F, R_star):
         """Overlap (m) of every contact when each carries force F (N)."""
-        return self.law.overlap(F, {"E_star": self.E_star, "R_star": R_star})
+        return self.law.overlap(F, self.constants(R_star))
+
+    def constants(self, R_star) -> dict:
+        """The law's per-contact constants at effective radii ``R_star`` (m): E*, R*, material fields, history."""
+        return law_constants(self.P, self.mc, self.E_star, R_star)
 
     def conductances(self, F, T, R_star=None):
         """Conductance (W/K) of every contact when each carries force F (N) (``R_star``: radii(T), if known)."""
-        a = self.law.radius_from_force(F, {"E_star": self.E_star, "R_star": self.radii(T) if R_star is None else R_star})
+        a = self.law.radius_from_force(F, self.constants(self.radii(T) if R_star is None else R_star))
         return conductances(a, self.P, self.k_star)
 
     def force_for_length(self, need: float, R_star) -> float:
@@ -71,6 +76,17 @@ class Constants:
                 break
             lo, hi = (mid, hi) if total(mid) < 0 else (lo, mid)
         return hi
+
+    def slack(self, R_star) -> float:
+        """Total overlap (m, walls counted half) at which every contact carries no force: 0 for Hertz,
+        the plastic overlaps gamma_p of a plastically set chain."""
+        if self.law.has(contacts.ELASTIC) or not self.law.has(contacts.INVERTIBLE):
+            return 0.0  # an elastic law carries force at every positive overlap
+        return float(half_sum(self.overlaps(0.0 * self.E_star, R_star)))
+
+    def closes(self, T) -> bool:
+        """True if the chain at temperatures T spans the gap with some force: it needs more overlap than its slack."""
+        return bool(self.need(T) > self.slack(self.radii(T)))
 
     def need(self, T):
         """Total overlap (m, walls counted half) the gap requires at temperatures T."""
@@ -142,9 +158,10 @@ def state_from_force(F: float, T: np.ndarray, P: dict, C: Constants | None = Non
     return w1 + np.concatenate(([0.0], np.cumsum(steps)))
 
 
-def _lost(P: dict, C: Constants, T: np.ndarray) -> ContactLost:
-    """ContactLost where the chain at temperatures T (independent of F) cannot span the gap."""
-    return existence.lost(P, P["strain"] - C.need(T) / C.L0, T)
+def lost(P: dict, C: Constants, T: np.ndarray) -> ContactLost:
+    """ContactLost where the chain at temperatures T (independent of F) cannot span the gap: the strain
+    must make up for the thermal contraction and for the plastic set of the contacts (their slack)."""
+    return existence.lost(P, P["strain"] + (C.slack(C.radii(T)) - C.need(T)) / C.L0, T)
 
 
 def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) -> float:
@@ -154,8 +171,8 @@ def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) ->
     """
     C = _constants(P, C)
     need = C.need(T)
-    if not need > 0:
-        raise _lost(P, C, T)
+    if not need > C.slack(C.radii(T)):
+        raise lost(P, C, T)
     return C.force_for_length(need, C.radii(T))
 
 

@@ -90,6 +90,9 @@ PARAMETERS: tuple[Parameter, ...] = (
               per_particle=True, log=True, bounds=(1e-4, 1e4), spread=math.log(10.0), fit="k"),
     Parameter("chain.alpha", ("alpha",), "1/K", "override expansion coefficient of every particle (1/K), finite",
               per_particle=True, bounds=(-1e-3, 1e-3), unit_scale=None, floor=1e-6, spread=0.5, fit="alpha"),
+    # a constant of the thornton-ning law only (contacts.ThorntonNing.material_fields)
+    Parameter("chain.p_y", ("p_y",), "Pa", "override limiting contact pressure of every particle (Pa), > 0",
+              per_particle=True, log=True, bounds=(1e4, 1e11), spread=math.log(3.0), fit="p_y"),
 )
 
 BY_KEY: dict[str, Parameter] = {p.key: p for p in PARAMETERS}
@@ -101,6 +104,8 @@ H_KEYS: tuple[str, ...] = tuple(p.key for p in PARAMETERS if p.kind == "h")
 #: Names of the scalar and per-particle slots of the model's parameter mapping, in vector order.
 SCALAR_SLOTS: tuple[str, ...] = ("strain", "t_cold", "t_hot", "t_ref", "h_cold", "h_hot")
 ARRAY_SLOTS: tuple[str, ...] = ("radius", "E", "nu", "k", "alpha")
+#: Per-particle slots that only a contact law that names them adds after ARRAY_SLOTS (``material_fields``).
+LAW_SLOTS: tuple[str, ...] = ("p_y",)
 
 
 def get(key: str) -> Parameter | None:

@@ -48,7 +48,13 @@ class Result:
     ``iterations``, ``residual`` (max per-particle residual relative to the
     answer's own force and heat flow), ``status`` (the name of the
     verifier's ``verify.Status``: CONVERGED, AT_FLOOR, or why there is no
-    answer), ``wall_time`` (s), ``warnings``, ``message``.
+    answer), ``wall_time`` (s), ``warnings``, ``message``. ``path``: one summary per
+    ``load.path`` entry (``force``, ``heat``, ``converged``, the load
+    reached, ``steps``, ``turns``, ``dissipated``; see ``thermoopt.paths``),
+    empty without a path; ``continuation``: the states a continuation visited.
+    A result of a scene with a path is its last state (``params`` hold that
+    load and the contacts' history); a failed one keeps the entries reached
+    in ``path``, and the last state reached in ``state`` and ``params``.
     """
 
     scene: Any
@@ -61,7 +67,8 @@ class Result:
     warnings: list
     message: str = ""
     quantities: dict = field(default_factory=dict, repr=False)
-    path: ContinuationPath | None = field(default=None, repr=False)
+    continuation: ContinuationPath | None = field(default=None, repr=False)
+    path: list = field(default_factory=list, repr=False)
     state: tuple | None = field(default=None, repr=False)  # (w, T): the verified unknowns
     params: dict | None = field(default=None, repr=False)
     error: Exception | None = field(default=None, repr=False)
@@ -107,8 +114,9 @@ class Result:
         }
         if not self.converged:
             out["message"] = self.message
-        if self.path is not None:
-            out["continuation"] = self.path.to_dict()
+        out["path"] = [dict(e) for e in self.path]
+        if self.continuation is not None:
+            out["continuation"] = self.continuation.to_dict()
         return out
 
     def to_json(self, path=None, indent: int | None = 2) -> str:
@@ -124,7 +132,7 @@ class Result:
             return f"no equilibrium ({self.method}): {self.message}"
         q = self.quantities
         lines = [
-            f"{s.title or 'scene'}: {s.describe()}",
+            f"{s.title or 'scene'}: {s.describe()}" + (f", {s.contact} contacts" if s.contact != "hertz" else ""),
             f"solved by {self.method} ({self.model} model) in {self.iterations} iterations, "
             f"{self.wall_time * 1e3:.3g} ms, residual {self.residual:.2e}",
             f"  force  F     = {q['force']:.6g} N",
@@ -137,6 +145,11 @@ class Result:
         lines.append("  particle      T (K)      u_nd")
         for i in idx:
             lines.append(f"  {i + 1:8d} {q['T'][i]:10.4f} {q['u_nd'][i]:9.5f}")
+        if self.path:
+            lines.append("  path entry   strain    t_cold     t_hot      force (N)     heat (W)")
+            for k, e in enumerate(self.path, start=1):
+                lines.append(f"  {k:10d} {e['strain']:8.5g} {e['t_cold']:9.5g} {e['t_hot']:9.5g} "
+                             f"{e['force']:14.6g} {e['heat']:12.6g}")
         for w in self.warnings:
             lines.append(f"warning: {w}")
         return "\n".join(lines)

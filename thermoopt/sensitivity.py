@@ -21,17 +21,20 @@ QUANTITIES = casadi_system.SCALAR_QUANTITIES + casadi_system.VECTOR_QUANTITIES
 VECTOR_LAST = casadi_system.VECTOR_QUANTITIES[-1]
 
 
-def parameter_columns(name: str, n: int, perfect: tuple[bool, bool]) -> list[int]:
+def parameter_columns(name: str, n: int, perfect: tuple[bool, bool], law: str = "hertz") -> list[int]:
     """Columns of the CasADi parameter vector that ``name`` moves together.
 
     ``chain.X`` moves every particle's X; ``chain.X[m]`` only particle m (1-based).
+    X is one of ``chain.ARRAYS`` or a material field of the contact ``law`` (``p_y``).
     A perfect wall's h has no column (its derivative is zero).
     """
+    per_particle = chain.ARRAYS + chain.law_arrays(law)[0]  # the layout of chain.parameter_vector
     m = re.fullmatch(r"(\w+\.\w+)\[(\d+)\]", name)
     entry = registry.get(m.group(1) if m else name)
-    if entry is not None and entry.sensitivity and (entry.per_particle or not m):
+    if entry is not None and entry.sensitivity and (entry.per_particle or not m) \
+            and (not entry.per_particle or entry.slots[0] in per_particle):
         if entry.per_particle:
-            off = len(chain.SCALARS) + chain.ARRAYS.index(entry.slots[0]) * n
+            off = len(chain.SCALARS) + per_particle.index(entry.slots[0]) * n
             if not m:
                 return list(range(off, off + n))
             i = int(m.group(2))
@@ -64,13 +67,13 @@ def sensitivities(result, quantities, parameters) -> dict:
             raise InvalidScene(f"unknown quantity {q!r}; allowed: {', '.join(QUANTITIES)}", key=q)
     scene = result.scene
     model = model_of(scene)
-    n, perfect, sys = model.n, model.perfect, model.casadi
+    n, perfect, law, sys = model.n, model.perfect, model.law.name, model.casadi
     P = result.params
     w, T = result.state
     z = chain.join(w, T, P)
     p = chain.parameter_vector(P)
     rp, dq = casadi_system.directional_functions(sys)
-    cols = {name: parameter_columns(name, n, perfect) for name in parameters}
+    cols = {name: parameter_columns(name, n, perfect, law) for name in parameters}
     lin = implicit.Linearisation(sys.jac_z(z, p))
     slices = casadi_system.quantity_slices(n)
     out = {q: {} for q in quantities}

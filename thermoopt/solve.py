@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from . import backend, chain, methods
+from . import backend, chain, methods, paths, yielding
 from .errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
 from .verify import Status, check, contact_name
 from .result import Result
@@ -97,9 +97,13 @@ def _solve(scene: Scene, options: dict) -> Result:
     P = scene_parameters(scene)
     if guess is not None:
         opts = dict(opts, guess=_guess_state(guess, scene))
+    entries = []
     try:
-        attempt = methods.run(method, scene, P, opts)
-        verdict = attempt.verified or check(attempt.w, attempt.T, P, opts["tol"])
+        if paths.needed(scene, P):
+            attempt, verdict, P, entries = paths.follow(scene, P, opts)
+        else:
+            attempt = methods.run(method, scene, P, opts)
+            verdict = attempt.verified or check(attempt.w, attempt.T, P, opts["tol"])
         why, c, res = verdict.reason, verdict.contacts, verdict.residual
         if not verdict.ok:
             info = dict(method=attempt.method, residual=res, iterations=attempt.iterations, model=attempt.model,
@@ -111,14 +115,20 @@ def _solve(scene: Scene, options: dict) -> Result:
     except NoEquilibrium as exc:
         exc.info.setdefault("method", method)
         if opts["on_failure"] == "return":
-            return Result.failure(scene, exc, method, time.perf_counter() - t0)
+            out = Result.failure(scene, exc, method, time.perf_counter() - t0)
+            out.path = [e.to_dict() if hasattr(e, "to_dict") else e for e in exc.info.get("path", [])]
+            last = exc.info.get("state")
+            if last is not None:  # the last state the load path reached: (w, T) and its parameters
+                out.state, out.params = (last[0].w, last[0].T), last[1]
+            return out
         raise
-    warnings = list(attempt.notes) + ([why] if why else []) + validity_warnings(scene, c, opts["validity"])
+    warnings = list(attempt.notes) + ([why] if why else []) + validity_warnings(scene, c, opts["validity"]) \
+        + yielding.warnings(scene, P, c) + path_validity_warnings(entries, opts["validity"])
     q = chain.chain_quantities(attempt.w, attempt.T, P, c)
     result = Result(scene=scene, converged=True, method=attempt.method, model=attempt.model,
                     iterations=attempt.iterations, residual=res, wall_time=0.0, warnings=warnings,
-                    quantities=q, path=attempt.path, state=(attempt.w, attempt.T), params=P,
-                    status=verdict.status.name)
+                    quantities=q, continuation=attempt.path, state=(attempt.w, attempt.T), params=P,
+                    path=[e.to_dict() for e in entries], status=verdict.status.name)
     result.wall_time = time.perf_counter() - t0
     return result
 
@@ -152,3 +162,13 @@ def validity_warnings(scene, c: dict, bound: float) -> list[str]:
                 f"{contact_name(j, scene.n)}; {n_out} of {len(ratio)} contacts above the bound "
                 f"{bound:g}, set by solve.validity); small strain and low Biot number (2a/(pi R) << 1) are assumed"]
     return []
+
+
+def path_validity_warnings(entries, bound: float) -> list[str]:
+    """One line when a state along the load path (not only the last) has a contact beyond a/R = ``bound``."""
+    out = [(e.a_over_R, k) for k, e in enumerate(entries, start=1) if e.a_over_R is not None and e.a_over_R > bound]
+    if not out:
+        return []
+    worst, k = max(out)
+    return [f"the load path leaves the model's validity range: a/R up to {worst:.3g} at path entry {k} "
+            f"({len(out)} of {len(entries)} entries above the bound {bound:g}, set by solve.validity)"]

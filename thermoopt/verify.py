@@ -41,7 +41,7 @@ class Status(enum.IntEnum):
     CONVERGED = 0       #: residual and spread within tol
     AT_FLOOR = 1        #: above tol, within the double-precision floor of the state (<= FLOOR_LIMIT)
     NOT_FINITE = 2      #: NaN or inf in the state or its residual
-    CONTACT_OPEN = 3    #: some overlap <= 0: the open-chain false root, or no load path
+    CONTACT_OPEN = 3    #: some contact open (its law carries no force): the false root, or no load path
     RESIDUAL = 4        #: per-particle residual above tol and the floor
     SPREAD = 5          #: contact forces or heat flows differ by more than tol and the floor
     IMPRECISE = 6       #: within the floor, but the floor exceeds FLOOR_LIMIT of F or Q
@@ -176,7 +176,9 @@ def check(w, T, P: dict, tol: float) -> Verdict:
     spread = np.maximum((F_s - F.min(0)) / F_s, (Q.max(0) - Q.min(0)) / Q_s)
     g_min = gamma.min(0)
     finite = finite & np.isfinite(res) & np.isfinite(spread)
-    closed = g_min > 0
+    # the law says when a contact carries nothing (Hertz: overlap <= 0; Thornton-Ning: at or below its plastic set)
+    is_open = chain.law_of(P).is_open(gamma, c["law_constants"])
+    closed = ~is_open.any(0)
     big = np.maximum(res, spread)
     passed = finite & closed & (big <= tol)
     above = finite & closed & ~passed
@@ -189,7 +191,7 @@ def check(w, T, P: dict, tol: float) -> Verdict:
     for cond, name in ((at_floor, Status.IMPRECISE), (at_floor & (big <= FLOOR_LIMIT), Status.AT_FLOOR),
                        (passed, Status.CONVERGED), (~closed, Status.CONTACT_OPEN), (~finite, Status.NOT_FINITE)):
         status = _pick(cond, name, status)
-    worst = _pick(closed, per.argmax(0), gamma.argmin(0))  # argmax finds a NaN first: the bad particle
+    worst = _pick(closed, per.argmax(0), is_open.argmax(0))  # argmax finds a NaN first: the bad particle
     res = _pick(finite, res, math.inf)
     if np.ndim(status) == 0:
         return Verdict(Status(int(status)), float(res), float(spread), float(floor), int(worst), float(F_s),
