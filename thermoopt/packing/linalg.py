@@ -38,6 +38,8 @@ DIRECT_MAX = 600
 #: Relative residual of the Krylov solves: an inexact Newton step (the Newton iteration, not the
 #: linear solve, decides the final accuracy; each step still gains about 7 digits).
 KRYLOV_RTOL = 1e-7
+#: Krylov iterations beyond which the reused preconditioner is rebuilt for the next Newton step.
+REBUILD_AFTER = 25
 
 
 class SingularMatrix(ArithmeticError):
@@ -109,11 +111,16 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
     for fresh in (False, True):
         if fresh or cache.get("M") is None or cache.get("shape") != A.shape:
             cache["M"], cache["shape"] = _preconditioner(A, split, dim), A.shape
+        count = [0]
+        tick = lambda *_: count.__setitem__(0, count[0] + 1)
         if symmetric:
-            x, info = spla.cg(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, maxiter=500)
+            x, info = spla.cg(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, maxiter=500, callback=tick)
         else:
-            x, info = spla.gmres(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, restart=60, maxiter=8)
+            x, info = spla.gmres(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, restart=60, maxiter=8,
+                                 callback=tick, callback_type="pr_norm")
         if info == 0 and np.all(np.isfinite(x)):
+            if count[0] > REBUILD_AFTER:  # the matrix has drifted from the preconditioner's: rebuild next time
+                cache["M"] = None
             return x * scale
     return factorize(A).solve(b)  # the iteration stalled even with a fresh preconditioner: the exact solve
 
