@@ -171,7 +171,8 @@ class PackingScene:
         h = lambda v: "inf" if math.isinf(v) else f"{v:g}"
         mats = sorted({m.name for m in p.materials})
         r = f"R={p.radii[0]:g} m" if np.all(p.radii == p.radii[0]) else f"R={p.radii.min():g}..{p.radii.max():g} m"
-        return (f"{p.dim}-D packing of N={p.n} ({self.spec.get('lattice') or ('file' if 'file' in self.spec else 'given')}; {'/'.join(mats)}), {r}, "
+        kind = self.spec.get("lattice") or ("file" if "file" in self.spec else "given")
+        return (f"{p.dim}-D packing of N={p.n} ({kind}; {'/'.join(mats)}), {r}, "
                 f"{p.sides} sides, eps={self.strain:g}, T={self.t_cold:g}->{self.t_hot:g} K, "
                 f"h={h(self.h_cold)}/{h(self.h_hot)} W/m2K")
 
