@@ -226,3 +226,17 @@ def test_stable_lattices_pass_the_stiffness_check():
     r = thermoopt.solve(scene({"lattice": "fcc", "cells": [2, 2, 2], "radius": 1e-3, "material": "SS304"}))
     assert r.min_eigenvalue is not None and r.min_eigenvalue > -1e-8
     assert not any("unstable" in w for w in r.warnings)
+
+
+def test_continuation_in_strain_matches_the_direct_solve():
+    from thermoopt.packing import solver
+    from thermoopt.packing.verify import verify_packing
+
+    s = scene({"lattice": "hex", "cells": [3, 3], "radius": 1e-3, "material": "Al", "sides": "walls"},
+              {"strain": 0.004, "t_cold": 300.0, "t_hot": 450.0, "h_wall": 1e6})
+    direct = thermoopt.solve(s)
+    a = solver.continuation_strain(s, dict(s.solve_options), ["newton"])
+    assert a.method == "newton:continuation-strain"
+    v = verify_packing(solver.build_model(s), a.x, a.T, a.active, 1e-10)
+    assert v.ok
+    assert v.evaluation.w_F[v.evaluation.cs.wall_kind == 1].sum() == pytest.approx(direct.force, rel=1e-8)

@@ -522,18 +522,24 @@ def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
         order = [method]
     x, T = start_state(model) if guess is None else guess
     T = _fill_T(model, x, T)
+    mode = opts["continuation"]
+    path = "strain" if mode == "strain" else ("dT" if mode in ("auto", "dT") and scene.dT != 0 else None)
     try:
         return _attempt(scene, model, x, T, opts, order)
     except ContactLost:
-        if opts["continuation"] not in ("auto", "dT") or scene.dT == 0:
+        if path is None:
             raise
         first = "contact lost"
     except ConvergenceError as exc:
-        if opts["continuation"] not in ("auto", "dT") or scene.dT == 0:
+        if path is None:
             raise
         first = str(exc)
-    a = continuation_dT(scene, opts, order)
-    a.notes.append(f"direct solve failed ({first}); continued in dT from dT = 0")
+    if path == "strain":
+        a = continuation_strain(scene, opts, order)
+        a.notes.append(f"direct solve failed ({first}); continued in strain from a larger one")
+    else:
+        a = continuation_dT(scene, opts, order)
+        a.notes.append(f"direct solve failed ({first}); continued in dT from dT = 0")
     return a
 
 
@@ -552,31 +558,54 @@ def continuation_dT(scene, opts: dict, order: list[str]) -> Answer:
     of the force at dT = 0), or on a lost contact, is a lost load path:
     ContactLost saying between which wall temperatures.
     """
-    model0 = build_model(scene, t_hot=scene.t_cold)
+    return _follow(scene, opts, order, lambda s: build_model(scene, t_hot=scene.t_cold + s * scene.dT),
+                   lambda s: f"t_hot = {scene.t_cold + s * scene.dT:g} K", "dT")
+
+
+def continuation_strain(scene, opts: dict, order: list[str]) -> Answer:
+    """Follow the strain from a well-closed one down to the scene's (steps halved on failure, to 1/64).
+
+    The start strain is twice the scene's plus twice the largest thermal
+    shrinkage below t_ref (capped at 0.5), where every contact of a lattice
+    is closed; each step starts from the previous answer with its z scaled
+    to the new wall gap (the affine predictor).
+    """
+    shrink = float(np.max(np.abs(scene.packing.per_particle("alpha")))) * max(0.0, scene.t_ref - min(
+        scene.t_cold, scene.t_hot))
+    start = min(0.5, 2 * scene.strain + 2 * shrink + 1e-3)
+    strain = lambda s: start + s * (scene.strain - start)
+    return _follow(scene, opts, order, lambda s: build_model(scene, strain=strain(s)),
+                   lambda s: f"strain = {strain(s):.4g}", "strain")
+
+
+def _follow(scene, opts: dict, order: list[str], model_at, describe, name: str) -> Answer:
+    """Continuation from model_at(0) to model_at(1) (the scene): the shared stepping of both paths."""
+    model0 = model_at(0.0)
     x, T = start_state(model0)
     a = _attempt(scene, model0, x, T, opts, order)
     F0 = F = hot_wall_force(model0, a)
-    s, ds, steps = 0.0, 0.25, 0
+    s, ds, H = 0.0, 0.25, model0.H
     while s < 1.0:
         s_next = min(1.0, s + ds)
-        m = build_model(scene, t_hot=scene.t_cold + s_next * scene.dT)
+        m = model_at(s_next)
+        x = np.array(a.x)
+        x[:, 2] *= m.H / H  # affine predictor when the wall gap changes (strain continuation)
         try:
-            b = _attempt(scene, m, a.x, _fill_T(m, a.x, a.T), opts, order)
+            b = _attempt(scene, m, x, _fill_T(m, x, a.T), opts, order)
         except NoEquilibrium as exc:
             ds /= 2
             if ds < 1 / 64 or F < 0.05 * F0:
-                t_ok, t_bad = scene.t_cold + s * scene.dT, scene.t_cold + s_next * scene.dT
                 if isinstance(exc, ContactLost) or F < 0.05 * F0:
-                    raise ContactLost(f"the load path opens as t_hot goes from {t_ok:g} K to {t_bad:g} K (the hot-wall "
-                                      f"force falls from {F0:.3g} N at dT = 0 to {F:.3g} N)", method="continuation",
-                                      iterations=a.iterations) from None
+                    raise ContactLost(f"the load path opens between {describe(s)} and {describe(s_next)} (the "
+                                      f"hot-wall force falls from {F0:.3g} N at the start to {F:.3g} N)",
+                                      method="continuation", iterations=a.iterations) from None
                 raise
             continue
         b.iterations += a.iterations
-        a, s, steps = b, s_next, steps + 1
+        a, s, H = b, s_next, m.H
         F = hot_wall_force(m, a)
         ds = min(2 * ds, 0.5)
-    a.method = "+".join(dict.fromkeys(order)) + ":continuation"
+    a.method = "+".join(dict.fromkeys(order)) + f":continuation-{name}"
     return a
 
 
@@ -586,7 +615,8 @@ def solve_packing(scene, **options):
 
     Keyword options override [solve]: ``method`` (auto, newton, staggered),
     ``tol`` (on the verifier's relative per-sphere residual), ``max_iter``,
-    ``continuation`` (auto, none, dT), ``validity`` (bound on a/R),
+    ``continuation`` (auto and dT: in dT from dT = 0; strain: from a larger
+    strain; none), ``validity`` (bound on a/R),
     ``on_failure`` ("raise" or "return"), and ``guess``: a converged
     PackingResult of the same packing (a warm start).
     Raises ContactLost (no load path) or ConvergenceError.
