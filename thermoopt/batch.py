@@ -58,10 +58,11 @@ def as_batch(P: dict) -> dict:
     """One scene's parameter mapping as a batch of one (arrays as (N, 1) views, scalars as (1,)),
     so that the single scene uses the batched code itself rather than a copy of it."""
     out = {}
+    fields, history = chain.law_arrays(chain.law_of(P))
     for name, v in P.items():
         if name.startswith("_"):
             continue
-        if name in chain.ARRAYS:
+        if name in chain.ARRAYS + fields + history:
             out[name] = np.asarray(v, dtype=float)[:, None]
         elif isinstance(v, (int, float, np.floating)):
             out[name] = np.array([float(v)])
@@ -73,10 +74,11 @@ def as_batch(P: dict) -> dict:
 def take(P: dict, idx) -> dict:
     """The sub-batch of scenes ``idx`` (an index array or boolean mask)."""
     out = {}
+    per_item = chain.ARRAYS + sum(chain.law_arrays(chain.law_of(P)), ())  # arrays with a particle or contact axis
     for name, v in P.items():
         if name.startswith("_"):  # the engine's caches (e.g. material constants) belong to the full batch
             continue
-        if name in chain.ARRAYS:
+        if name in per_item:
             out[name] = v if v.shape[1] == 1 else v[:, idx]
         elif np.ndim(v) == 0:
             out[name] = v
@@ -255,8 +257,11 @@ def parameter_matrix(P: dict) -> np.ndarray:
     for s in chain.SCALARS:
         v = np.broadcast_to(np.asarray(P[s], dtype=float), (B,))
         rows.append(np.where(np.isinf(v), 0.0, v)[None, :])
-    for a in chain.ARRAYS:
+    fields, history = chain.law_arrays(chain.law_of(P))
+    for a in chain.ARRAYS + fields:
         rows.append(np.broadcast_to(P[a], (n, B)))
+    for h in history:  # one value per contact
+        rows.append(np.broadcast_to(P[h], (n + 1, B)))
     return np.ascontiguousarray(np.concatenate(rows, axis=0))
 
 

@@ -16,7 +16,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .. import chain, implicit, reduced, system as casadi_system, verify
+from .. import batch, chain, implicit, reduced, system as casadi_system, verify
+from ..model import chain_model
 from ..errors import ConvergenceError, NoEquilibrium
 from ..scene import Scene
 from .data import Measurements
@@ -60,6 +61,7 @@ class Problem:
         self.mu = len(meas.u)
         self.S = selection_matrix(free, self.n, scene.contact)
         self.law = scene.contact
+        self.model = chain_model(self.n, self.perfect, self.law)
         self.kernel, self.dr_dtheta = _kernels(self.n, self.perfect, self.law, self.S.tobytes(), self.S.shape)
         self.strain_col = [j for j, p in enumerate(free) if p.field is None and "strain" in p.targets]
         self.lo = np.array([p.to_internal(p.lo) for p in free])
@@ -126,40 +128,19 @@ class Problem:
         return np.array(r).ravel(), J, np.array(gamma).ravel()
 
     def _newton(self, P, w, T, max_iter: int = 12):
-        """Damped Newton on the scaled 2N residual from a predicted state; None if it does not verify.
+        """The engine's Newton (``batch.newton``, this point as a batch of one) from a predicted state,
+        verified by the one verifier after every step; None if it does not verify.
 
         Returns (w, T, J) with J the Jacobian at the returned state (reused for the derivatives).
         """
-        z = chain.join(w, T, P)
-        p = chain.parameter_vector(P)
-        r, J, gamma = self._eval(z, p)
-        norm = np.max(np.abs(r)) if np.all(np.isfinite(r)) else math.inf
-        if not math.isfinite(norm):
+        z0 = chain.join(w, T, P)
+        if not np.all(np.isfinite(z0)):
             return None
-        inner = self.tol * 1e-2
-        for _ in range(max_iter):
-            if norm <= inner:
-                break
-            try:
-                dz = -implicit.solve(J, r)
-            except ConvergenceError:  # singular (e.g. a contact predicted open)
-                return None
-            lam = 1.0
-            while lam >= 1 / 64:
-                zt = z + lam * dz
-                rt, Jt, gt = self._eval(zt, p)
-                nt = np.max(np.abs(rt))
-                if np.isfinite(nt) and nt < norm:
-                    break
-                if norm <= 10 * self.tol:
-                    lam = 0.0  # at the rounding floor already: no halving will help
-                    break
-                lam /= 2
-            if lam < 1 / 64:
-                break  # no decrease: round-off floor or a bad prediction; the check decides
-            z, r, J, gamma, norm = zt, rt, Jt, gt, nt
-        ok = verify.check(*chain.split(z, P), P, self.tol).ok  # the engine's one acceptance test
-        return (*chain.split(z, P), J) if ok else None
+        z, _, ok = batch.newton(self.model.casadi, z0[:, None], batch.as_batch(P), self.tol, max_iter=max_iter)
+        if not ok[0]:
+            return None
+        z = z[:, 0]
+        return (*chain.split(z, P), self._eval(z, chain.parameter_vector(P))[1])
 
     def _reduced(self, P, T0, polish: bool = True, quiet: bool = False):
         """The engine's exact reduced march (robust from any start), polished by Newton if it falls short.
