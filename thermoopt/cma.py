@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .chain import reference_centres
+from .io import JsonOutput
 from .errors import ContactLost, InvalidScene
 
 #: Packing of the paper's studies: simple cubic, solid fraction pi/6, coordination 6.
@@ -131,7 +132,7 @@ def _single_material(scene) -> None:
 
 # ------------------------------------------------------------ result
 @dataclass
-class CmaResult:
+class CmaResult(JsonOutput):
     """The continuum answer for one scene.
 
     Chain: ``force`` (N, = sigma (2R)^2), ``heat`` (W, hot wall to cold
@@ -173,12 +174,6 @@ class CmaResult:
                           "u_nd": lst(self.u_nd)},
             "warnings": list(self.warnings),
         }
-
-    def to_json(self, path=None, indent: int | None = 2) -> str:
-        """The JSON text; also written atomically to ``path`` when given."""
-        from .io import dump_json
-
-        return dump_json(self.to_dict(), path, indent)
 
     def summary(self) -> str:
         s = self.scene

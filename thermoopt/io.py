@@ -148,11 +148,22 @@ def atomic_savefig(fig, path: str | os.PathLike, **kwargs) -> None:
         fig.savefig(fh, format=fmt, **kwargs)
 
 
-def dump_json(data, path=None, indent: int | None = 2) -> str:
+class JsonOutput:
+    """What every result shares: ``to_json`` of its ``to_dict()`` (``json_allow_nan``: False where
+    every reported number must be finite)."""
+
+    json_allow_nan = True
+
+    def to_json(self, path=None, indent: int | None = 2) -> str:
+        """The JSON text; also written atomically to ``path`` when given."""
+        return dump_json(self.to_dict(), path, indent, allow_nan=self.json_allow_nan)
+
+
+def dump_json(data, path=None, indent: int | None = 2, allow_nan: bool = True) -> str:
     """``data`` as JSON text; also written atomically to ``path`` when given."""
     import json
 
-    text = json.dumps(data, indent=indent)
+    text = json.dumps(data, indent=indent, allow_nan=allow_nan)
     if path is not None:
         with atomic_write(path) as fh:
             fh.write(text + "\n")

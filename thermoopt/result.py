@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from . import chain
+from .io import JsonOutput
 
 
 @dataclass
@@ -37,7 +38,7 @@ class ContinuationPath:
 
 
 @dataclass
-class Result:
+class Result(JsonOutput):
     """An equilibrium of a scene (or, with ``on_failure="return"``, the record of a failure).
 
     Chain: ``force`` (N), ``heat`` (W, hot to cold), ``stress`` (Pa), ``k_eff``
@@ -118,12 +119,6 @@ class Result:
         if self.continuation is not None:
             out["continuation"] = self.continuation.to_dict()
         return out
-
-    def to_json(self, path=None, indent: int | None = 2) -> str:
-        """The JSON text; also written atomically to ``path`` when given."""
-        from .io import dump_json
-
-        return dump_json(self.to_dict(), path, indent)
 
     def summary(self) -> str:
         """A short human-readable summary."""

@@ -1,17 +1,17 @@
 """The outcome of a fit (``FitResult``): fitted values, uncertainties, diagnostics; JSON and summary."""
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from ..io import JsonOutput
 from .parameters import entry_of
 
 
 @dataclass
-class FitResult:
+class FitResult(JsonOutput):
     """The outcome of ``fit``.
 
     ``params``: fitted values (natural units: h in W/(m^2 K), alpha in 1/K, E
@@ -24,6 +24,8 @@ class FitResult:
     ``result``: the engine's verified equilibrium at the fitted values, and
     ``fitted``: per-particle u, T with their 1-sigma prediction bands.
     """
+
+    json_allow_nan = False  # every number a fit reports is finite
 
     params: dict
     stderr: dict
@@ -62,15 +64,6 @@ class FitResult:
             "fitted": {k: lst(v) for k, v in self.fitted.items()}, "wall_time": float(self.wall_time),
         }
 
-    def to_json(self, path=None, indent: int | None = 2) -> str:
-        """The JSON text; also written atomically to ``path`` when given."""
-        text = json.dumps(self.to_dict(), indent=indent, allow_nan=False)
-        if path is not None:
-            from ..io import atomic_write
-
-            with atomic_write(path) as fh:
-                fh.write(text + "\n")
-        return text
 
     def summary(self) -> str:
         agreed = sum(1 for s in self.starts if s.get("agrees"))

@@ -7,11 +7,12 @@ from typing import Any
 
 import numpy as np
 
+from ..io import JsonOutput
 from . import network as nw
 
 
 @dataclass
-class PackingResult:
+class PackingResult(JsonOutput):
     """An equilibrium of a packing scene (or, with ``on_failure="return"``, the record of a failure).
 
     Totals: ``force`` (N, on the hot wall), ``heat`` (W, hot to cold),
@@ -92,12 +93,6 @@ class PackingResult:
         if not self.converged:
             out["message"] = self.message
         return out
-
-    def to_json(self, path=None, indent: int | None = 2) -> str:
-        """The JSON text; also written atomically to ``path`` when given."""
-        from ..io import dump_json
-
-        return dump_json(self.to_dict(), path, indent)
 
     def summary(self) -> str:
         """A short human-readable summary with the network statistics."""
