@@ -114,7 +114,8 @@ def rows_for(cfg: Config) -> dict:
 
 
 RATIO_TARGET = {100: 30.0, 1000: 1000.0}
-LARGE_TARGET = {100_000: {"solve_s": 0.15}, 1_000_000: {"solve_s": 2.0, "build_s": 10.0, "peak_mb": 1536.0}}
+# issue 10 tightened the N = 1e6 solve from 2 s (issue 2) to 0.5 s
+LARGE_TARGET = {100_000: {"solve_s": 0.15}, 1_000_000: {"solve_s": 0.5, "build_s": 10.0, "peak_mb": 1536.0}}
 
 
 def run(cfg: Config, ctx: Context, with_profile: bool = True) -> Section:
