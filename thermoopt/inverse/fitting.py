@@ -52,8 +52,11 @@ def fit(scene: Scene | str | os.PathLike, data, free: Sequence[str], *,
     has an equilibrium.
     """
     t0 = time.perf_counter()
-    if not isinstance(scene, Scene):
+    if not isinstance(scene, Scene) and not getattr(scene, "is_packing", False):
         scene = Scene.from_toml(scene)
+    if getattr(scene, "is_packing", False):
+        raise InvalidScene("fits take chain scenes; a [packing] scene cannot be fitted yet (measured data are "
+                           "per chain particle)", key="packing")
     if formulation not in ("reduced", "full"):
         raise InvalidScene(f"formulation = {formulation!r}; allowed: reduced, full", key="formulation")
     if not (isinstance(max_rel_stderr, (int, float)) and max_rel_stderr > 0):

@@ -110,7 +110,9 @@ def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int =
         if isinstance(gscene, InvalidScene):
             out["message"][sel] = f"invalid scene: {gscene.detail}"
             continue
-        if gscene.solve_options["method"] != "auto" or not fastpaths.FIXED_POINT.applies(model_of(gscene)):
+        # packings have no batched route: each point through thermoopt.solve, which reports its failure
+        if getattr(gscene, "is_packing", False) or gscene.solve_options["method"] != "auto" \
+                or not fastpaths.FIXED_POINT.applies(model_of(gscene)):
             # the batched path is auto's, and it needs an elastic power law: otherwise each point on its own,
             # by the method the scene names
             retry.extend(sel.tolist())

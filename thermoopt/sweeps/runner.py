@@ -152,7 +152,7 @@ def sweep(scene: Scene | str | os.PathLike, grid: Mapping | None = None, out: st
     t0 = time.perf_counter()
     if out is not None:
         _check_output(os.fspath(out), format)
-    if not isinstance(scene, Scene):
+    if not isinstance(scene, Scene) and not getattr(scene, "is_packing", False):
         scene = Scene.from_toml(scene)
     table_spec = scene.sweep_table if grid is None else grid
     if table_spec is None:
