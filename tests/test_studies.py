@@ -46,11 +46,14 @@ def col(rows, name):
 
 
 def test_registry_and_scene_files():
-    assert list(STUDIES) == [f"fig{i}" for i in range(2, 9)] + ["cycling"]
+    assert list(STUDIES) == [f"fig{i}" for i in range(2, 9)] + ["cycling", "networks", "polydispersity"]
     for name, (fn, text) in STUDIES.items():
         assert callable(fn) and text and "\n" not in text
         s = thermoopt.Scene.from_toml(PROBLEMS / f"{name}.toml")
-        assert s.n == 10 and s.radius[0] == 1e-3
+        if getattr(s, "is_packing", False):  # the packing studies (tests/test_studies_networks.py)
+            assert s.packing.radii.max() == 1e-3
+        else:
+            assert s.n == 10 and s.radius[0] == 1e-3
         assert s.title.startswith(f"Fig. {name[3:]}" if name.startswith("fig") else name.capitalize())
 
 

@@ -22,6 +22,7 @@ from ._base import PROBLEMS, Study, load_scene
 from ._cycling import cycling
 from ._fig2 import fig2
 from ._fig5 import fig5
+from ._networks import networks, polydispersity
 from ._profiles import fig6, fig7, fig8
 from ._ratios import fig3, fig4
 
@@ -35,10 +36,13 @@ STUDIES: dict[str, tuple[Callable[..., Study], str]] = {
     "fig7": (fig7, "non-dimensional displacement against position, strains 1-10 %, h_w = 1 and 1e7"),
     "fig8": (fig8, "largest PMA-CMA difference of displacement profiles over strain x dT"),
     "cycling": (cycling, "force and heat over heat-cool cycles, plastic (Thornton-Ning) against elastic, 3 materials"),
+    "networks": (networks, "packings: SC, BCC, FCC and random under one load; k_eff, stress, force/heat spreads, CMA"),
+    "polydispersity": (polydispersity, "packings: how a radius spread changes k_eff, stress, Z and the spreads"),
 }
 
 __all__ = ["STUDIES", "PROBLEMS", "Study", "run_study", "add_cli",
-           "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "cycling"]
+           "fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "cycling",
+           "networks", "polydispersity"]
 
 
 def _check_name(name: str) -> None:
