@@ -50,3 +50,20 @@ def test_fit_refuses_a_packing_scene(tmp_path):
 
     with pytest.raises(InvalidScene, match="fits take chain scenes"):
         fit(thermoopt.Scene.from_dict(SCENE), str(data), ["h_wall"])
+
+
+def test_command_line_sweep_and_fit_of_a_packing(tmp_path, capsys):
+    from thermoopt.cli import main
+
+    scene = tmp_path / "p.toml"
+    scene.write_text('[packing]\nlattice = "sc"\ncells = [1, 1, 2]\nradius = 1e-3\nmaterial = "SS304"\n'
+                     '[load]\nstrain = 0.01\nt_cold = 300.0\nt_hot = 400.0\n'
+                     '[sweep]\n"load.t_hot" = [350.0, 400.0]\n')
+    out = tmp_path / "rows.csv"
+    assert main(["sweep", str(scene), "--out", str(out), "--quiet"]) == 0
+    rows = out.read_text().splitlines()
+    assert len(rows) == 3 and all(",true," in r for r in rows[1:])
+    data = tmp_path / "m.csv"
+    data.write_text("particle,T\n1,300\n")
+    assert main(["fit", str(scene), "--data", str(data), "--free", "h_wall"]) != 0
+    assert "fits take chain scenes" in capsys.readouterr().err
