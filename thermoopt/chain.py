@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from . import contacts, laws, registry
+from . import contacts, laws, properties, registry
 
 #: The layout of the parameter vector: the registry's scalar slots and the solver's scales, then per-particle arrays.
 SCALARS = registry.SCALAR_SLOTS + ("F_s", "Q_s", "ell", "T_s")
@@ -79,8 +79,25 @@ def law_of(P):
 
 
 def thermal_growth(P, T):
-    """R_m - R_ref_m (m) at temperatures T."""
+    """R_m - R_ref_m (m) at temperatures T: R_ref alpha (T - t_ref), or R_ref times the integral of a
+    tabulated alpha from t_ref to T."""
+    tabs = P.get("tables")
+    if tabs and "alpha" in tabs:
+        return P["radius"] * properties.per_particle_growth(tabs["alpha"], P["alpha"], T, P["t_ref"])
     return P["radius"] * P["alpha"] * (T - P["t_ref"])
+
+
+def at_temperature(P, T):
+    """``P`` with every tabulated material property (``P["tables"]``) taken at each particle's own
+    temperature T; ``P`` itself where all properties are constant (the usual case, untouched)."""
+    tabs = P.get("tables")
+    if not tabs:
+        return P
+    Pt = {key: v for key, v in P.items() if key != "_materials"}
+    for f, per in tabs.items():
+        if f != "alpha":  # alpha enters through its integral (thermal_growth)
+            Pt[f] = properties.per_particle(per, P[f], T)
+    return Pt
 
 
 def material_constants(P) -> dict:
@@ -162,9 +179,10 @@ def contact_state(w, T, P) -> dict:
     """
     Rr = P["radius"]
     eps = P["strain"]
+    th = thermal_growth(P, T)
+    P = at_temperature(P, T)
     mc = material_constants(P)
     E_star = mc["E_star"]
-    th = thermal_growth(P, T)
     R = Rr + th
     (th_l, th_r), (Rr_l, Rr_r), (w_l, w_r) = _lr(th), _lr(Rr), _lr(w)
     gamma = _cat(
@@ -243,7 +261,17 @@ def parameters(scene, sc: Scales) -> dict:
         P[name] = np.asarray(getattr(scene, name), dtype=float)
     for name in history:  # the reference state: nothing has been loaded yet
         P[name] = np.zeros(scene.n + 1)
+    tables = used_tables(scene)
+    if tables:  # temperature-dependent properties: part of the structure, not of the vector
+        P["tables"] = dict(tables)
     return P
+
+
+def used_tables(scene) -> tuple:
+    """The scene's tabulated properties that its model uses: the material arrays and its law's fields
+    (a p_y table under the elastic law changes nothing, so it does not change the structure either)."""
+    used = set(ARRAYS) | set(law_arrays(scene.contact)[0])
+    return tuple((f, per) for f, per in getattr(scene, "tables", ()) if f in used)
 
 
 def parameter_vector(P: dict) -> np.ndarray:
@@ -253,10 +281,13 @@ def parameter_vector(P: dict) -> np.ndarray:
     return np.concatenate([head] + [np.asarray(P[a], dtype=float) for a in ARRAYS + fields + history])
 
 
-def unpack(p, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT) -> dict:
-    """Inverse of ``parameter_vector`` for a symbolic (or numeric) vector ``p``; ``law`` names the contact law."""
+def unpack(p, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT, tables: tuple = ()) -> dict:
+    """Inverse of ``parameter_vector`` for a symbolic (or numeric) vector ``p``; ``law`` names the contact law,
+    ``tables`` the tabulated properties ((field, per-particle Table or None), ...), baked into the structure."""
     P = {s: p[i] for i, s in enumerate(SCALARS)}
     P["law"] = contacts.get(law)
+    if tables:
+        P["tables"] = dict(tables)
     if perfect[0]:
         P["h_cold"] = math.inf
     if perfect[1]:

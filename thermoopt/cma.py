@@ -121,6 +121,11 @@ def resolve_conductivity(value: Any) -> str:
 
 
 def _single_material(scene) -> None:
+    tabled = [f for f, _ in getattr(scene, "tables", ())]
+    if tabled:
+        raise InvalidScene(f"the continuum model (CMA) takes constant properties, but this chain tabulates "
+                           f"{', '.join(tabled)} against T; allowed: constants (model.properties = 'constant') "
+                           "for --model cma", key="model.properties")
     names = sorted(set(scene.material_names))
     if len(names) > 1 or not scene.uniform:
         what = "materials " + ", ".join(names) if len(names) > 1 else "particles with different radii or constants"

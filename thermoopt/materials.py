@@ -56,9 +56,16 @@ class Material:
     alpha: float
     name: str = "custom"
     p_y: float | None = None
+    #: temperature-dependent properties: ((field, properties.Table), ...); the constant of a tabulated
+    #: field is its table's value at the table's first temperature (a scene takes it at its t_ref)
+    tables: tuple = ()
 
     def __post_init__(self):
         check_material(self, "material")
+
+    def table(self, field: str):
+        """The Table of ``field``, or None where it is a constant."""
+        return dict(self.tables).get(field)
 
 
 #: Allowed range of each constant, as (test, text) for error messages.
@@ -107,6 +114,60 @@ ALIASES = {
     "ptfe": "PTFE",
     "teflon": "PTFE",
 }
+
+
+# ------------------------------------------------------------------ temperature-dependent library data
+#: Handbook tables (T in K) of the library materials, used where a scene sets
+#: ``[model] properties = "temperature"`` (the default, "constant", keeps the
+#: paper's constants above). Values between knots are interpolated linearly;
+#: the tables span 250..1000 K, their end knots (marked *) are linear extrapolations
+#: of the neighbouring handbook points. nu stays 0.29.
+#:
+#: SS304 (annealed AISI 304):
+#:
+#: - k (W/(m K)): Incropera and DeWitt, "Fundamentals of Heat and Mass Transfer",
+#:   Table A.1 (AISI 304): 300 K 14.9, 400 K 16.6, 600 K 19.8, 800 K 22.6, 1000 K 25.4;
+#:   250 K* 14.05. (The paper's constant 16.2 is the 373 K value.)
+#: - E (Pa): ASME BPVC Section II Part D, Table TM-1 (austenitic stainless, group G):
+#:   70 F 28.3, 200 F 27.6, 400 F 26.5, 600 F 25.3, 800 F 24.1, 1000 F 22.8, 1200 F 21.5 (1e6 psi),
+#:   i.e. 294 K 195 GPa, 366 K 190, 478 K 183, 589 K 174, 700 K 166, 811 K 157, 922 K 148; 250 K* 198,
+#:   1000 K* 142.
+#: - alpha (1/K), instantaneous (the derivative of the thermal strain): the rise of ASME TM-1's
+#:   instantaneous coefficient of 18Cr-8Ni steels (about +0.4e-6 per 100 K), anchored at the
+#:   paper's 17.3e-6 at 300 K: 250 K* 17.1e-6, 300 K 17.3e-6, 400 K 17.7e-6, 600 K 18.5e-6,
+#:   800 K 19.2e-6, 1000 K* 19.8e-6.
+#: - p_y (Pa) = 1.6 Y (the rule of this module's docstring), Y the 0.2 % yield strength of
+#:   ASME BPVC II-D Table Y-1 (SA-240 type 304): 100 F 30.0, 200 F 25.0, 400 F 20.7, 600 F 18.4,
+#:   800 F 16.9, 1000 F 15.6, 1200 F 14.3 ksi, with 215 MPa at 300 K (the constant above):
+#:   Y = 300 K 215, 366 K 172, 478 K 143, 589 K 127, 700 K 117, 811 K 108, 922 K 98.6 MPa;
+#:   250 K* 229, 1000 K* 91.6 MPa.
+_SS304_TABLES = {
+    "k": ((250.0, 14.05), (300.0, 14.9), (400.0, 16.6), (600.0, 19.8), (800.0, 22.6), (1000.0, 25.4)),
+    "E": ((250.0, 198e9), (294.0, 195e9), (366.0, 190e9), (478.0, 183e9), (589.0, 174e9), (700.0, 166e9),
+          (811.0, 157e9), (922.0, 148e9), (1000.0, 142e9)),
+    "alpha": ((250.0, 17.1e-6), (300.0, 17.3e-6), (400.0, 17.7e-6), (600.0, 18.5e-6), (800.0, 19.2e-6),
+              (1000.0, 19.8e-6)),
+    "p_y": tuple((t, YIELD_FACTOR * y * 1e6) for t, y in ((250.0, 229.0), (300.0, 215.0), (366.0, 172.0),
+                 (478.0, 143.0), (589.0, 127.0), (700.0, 117.0), (811.0, 108.0), (922.0, 98.6), (1000.0, 91.6))),
+}
+
+#: Library materials with temperature tables: {name: {field: ((T, value), ...)}}.
+TEMPERATURE_DATA = {"SS304": _SS304_TABLES}
+
+
+def temperature_dependent(m: Material, where: str = "chain.material") -> Material:
+    """The library material ``m`` with its handbook tables (``[model] properties = "temperature"``)."""
+    from .properties import Table
+
+    if m is not LIBRARY.get(m.name):  # an inline material: its own tables (or constants) stand
+        return m
+    data = TEMPERATURE_DATA.get(m.name)
+    if data is None:
+        raise InvalidScene(f"{where} = {m.name!r} has no temperature tables in the library (model.properties = "
+                           f"'temperature'; tabulated: {', '.join(TEMPERATURE_DATA)}); give an inline material "
+                           "with tables or use model.properties = 'constant'", key=where)
+    tables = tuple((f, Table(tuple(t for t, _ in pts), tuple(v for _, v in pts))) for f, pts in data.items())
+    return Material(E=m.E, nu=m.nu, k=m.k, alpha=m.alpha, name=m.name, p_y=m.p_y, tables=tables)
 
 
 def lookup(name: str, where: str = "chain.material") -> Material:

@@ -69,16 +69,20 @@ class ChainModel(Model):
     """A chain of ``n`` particles between two walls (the path graph), with one contact law.
 
     ``perfect``: which walls have h = inf (a structural choice: the wall law
-    drops the convective term). ``law``: the contact law's name.
+    drops the convective term). ``law``: the contact law's name. ``tables``: the tabulated
+    (temperature-dependent) properties, ((field, per-particle Table or None), ...), empty for constant
+    properties; they are part of the structure (and of ``key``), so scenes with different tables never
+    share a CasADi function, and the parameter vector keeps its constant-property layout.
     """
 
     kind = "chain"
 
-    def __init__(self, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT):
+    def __init__(self, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT, tables: tuple = ()):
         self.n = int(n)
         self.perfect = (bool(perfect[0]), bool(perfect[1]))
         self.law = contacts.get(law)
-        self.key = (self.kind, self.n, self.perfect, self.law.name)
+        self.tables = tuple(tables)
+        self.key = (self.kind, self.n, self.perfect, self.law.name) + ((self.tables,) if self.tables else ())
         self.unknowns = (Variable("w", (self.n,), "m", scale="ell"),
                          Variable("T", (self.n,), "K", scale="T_s", offset="t_cold"))
         # parameter vector: the registry's scalar slots and the scales, then one entry per particle per array
@@ -90,7 +94,9 @@ class ChainModel(Model):
         self.edges_j = np.concatenate(([COLD_WALL], idx[1:], [HOT_WALL]))
         # what this model offers the fast paths: a path graph (every contact carries the same F and Q)
         # with constant material properties, plus the law's own capabilities
-        self.features = frozenset({"chain", "constant_properties"}) | self.law.capabilities
+        # (tabulated properties: no "constant_properties", so every fast path that needs it declines)
+        base = {"chain"} if self.tables else {"chain", "constant_properties"}
+        self.features = frozenset(base) | self.law.capabilities
         self._freeze()
 
     @property
@@ -107,7 +113,7 @@ class ChainModel(Model):
 
     def unpack(self, p) -> dict:
         """The parameter mapping of a (symbolic or numeric) parameter vector."""
-        return chain.unpack(p, self.n, self.perfect, self.law.name)
+        return chain.unpack(p, self.n, self.perfect, self.law.name, self.tables)
 
     def join(self, w, T, P) -> np.ndarray:
         """Scaled unknowns z (interleaved per particle) from (w, T)."""
@@ -133,18 +139,20 @@ class ChainModel(Model):
         """The CasADi functions of this structure (residual, Jacobian, solvers), built once and cached."""
         from .system import system
 
-        return system(self.n, self.perfect, self.law.name)
+        return system(self.n, self.perfect, self.law.name, *((self.tables,) if self.tables else ()))
 
 
 @functools.lru_cache(maxsize=64)
-def chain_model(n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT) -> ChainModel:
+def chain_model(n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT, tables: tuple = ()) -> ChainModel:
     """The cached model of a chain structure."""
-    return ChainModel(n, perfect, law)
+    return ChainModel(n, perfect, law, tables)
 
 
 def model_of(scene) -> Model:
     """The (cached, frozen) model that solves ``scene``."""
-    return chain_model(scene.n, (math.isinf(scene.h_cold), math.isinf(scene.h_hot)), scene.contact)
+    tables = chain.used_tables(scene)  # passed only when present: constant scenes keep their cache entries
+    return chain_model(scene.n, (math.isinf(scene.h_cold), math.isinf(scene.h_hot)), scene.contact,
+                       *((tables,) if tables else ()))
 
 
 __all__ = ["Model", "ChainModel", "Variable", "chain_model", "model_of", "COLD_WALL", "HOT_WALL", "SIDE_WALL",

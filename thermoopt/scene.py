@@ -18,16 +18,20 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import contacts as contact_laws, registry
+from . import contacts as contact_laws, properties, registry
 from .errors import InvalidCombination, InvalidScene
 from .hints import nearest
-from .materials import LIBRARY, Material, RANGES, lookup
+from .materials import LIBRARY, Material, RANGES, lookup, temperature_dependent
 from .packing.keys import PACKING_KEYS
 
 METHODS = ("auto", "newton", "kinsol", "ipopt", "staggered", "reduced", "scipy")
 CONTINUATION = ("auto", "none", "dT", "strain")
 CMA_CONSTANTS = ("paper", "derived")
 CMA_CONDUCTIVITY = ("batchelor", "chan-tien", "siu-lee")
+PROPERTIES = ("constant", "temperature")
+#: [model] keys of chain scenes only (a packing refuses them as unknown rather than ignoring them).
+CHAIN_MODEL_KEYS = {"properties": "material properties: 'constant' (default, the paper's) or 'temperature' (the "
+                                  "library's handbook tables of E, k, alpha, p_y as functions of T)"}
 
 #: Every key a scene file may hold, per table; None marks a free-form table.
 SCHEMA: dict[str, dict[str, str] | None] = {
@@ -172,7 +176,9 @@ _MATERIAL_KEYS = ("E", "nu", "k", "alpha", "p_y", "name")
 PATH_KEYS = ("strain", "t_cold", "t_hot")
 
 
-def _material(value: Any, where: str) -> Material:
+def _material(value: Any, where: str, tables_ok: bool = False) -> Material:
+    """A Material from a library name or an inline table; ``tables_ok``: its constants may be [T, value]
+    tables (chain scenes; elsewhere, e.g. packings, a table is refused rather than ignored)."""
     if isinstance(value, str):
         return lookup(value, where)
     if isinstance(value, Mapping):
@@ -183,18 +189,29 @@ def _material(value: Any, where: str) -> Material:
         if missing:
             raise InvalidScene(f"{where} is missing {', '.join(missing)} (an inline material needs E, nu, k, alpha; "
                                f"allowed: {'; '.join(RANGES[f][1] for f in missing)})", key=f"{where}.{missing[0]}")
-        vals = {f: _number(value[f], f"{where}.{f}", RANGES[f][1], RANGES[f][0])
-                for f in ("E", "nu", "k", "alpha", "p_y") if f in value}
+        vals, tables = {}, []
+        for f in ("E", "nu", "k", "alpha", "p_y"):
+            if f not in value:
+                continue
+            if isinstance(value[f], (list, tuple)):  # a table of [T, value] pairs
+                if not tables_ok:
+                    raise InvalidScene(f"{where}.{f} is a table; temperature-dependent properties are supported in "
+                                       f"[chain] scenes only; allowed here: {RANGES[f][1]}", key=f"{where}.{f}")
+                tab = properties.parse(value[f], f"{where}.{f}", RANGES[f][0], RANGES[f][1])
+                tables.append((f, tab))
+                vals[f] = tab.v[0]
+            else:
+                vals[f] = _number(value[f], f"{where}.{f}", RANGES[f][1], RANGES[f][0])
         name = value.get("name", "custom")
         if not isinstance(name, str):
             raise InvalidScene(f"{where}.name = {_show(name)} must be a string", key=f"{where}.name")
-        return Material(name=name, **vals)
+        return Material(name=name, tables=tuple(tables), **vals)
     extra = "; for one material per particle use chain.materials" if isinstance(value, list) else ""
     raise InvalidScene(f"{where} = {_show(value)} is not a material; allowed: {_LIBRARY_HINT}{extra}", key=where)
 
 
-def _check_keys(table: Mapping, name: str) -> None:
-    allowed = SCHEMA[name]
+def _check_keys(table: Mapping, name: str, extra: Mapping | None = None) -> None:
+    allowed = {**SCHEMA[name], **(extra or {})}
     for key in table:
         if key not in allowed:
             raise _unknown(key, f"[{name}]", allowed)
@@ -321,6 +338,8 @@ class Scene:
     data: Mapping = field(repr=False)
     source: str | None = field(default=None, repr=False)
     contact: str = contact_laws.DEFAULT
+    #: tabulated properties ((field, per-particle Table or None), ...); empty: every property constant
+    tables: tuple = field(default=(), repr=False)
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -398,7 +417,7 @@ class Scene:
     @classmethod
     def _build(cls, data: dict, source: str | None) -> "Scene":
         for name in ("chain", "load", "solve", "cma", "model"):
-            _check_keys(data.get(name, {}), name)
+            _check_keys(data.get(name, {}), name, CHAIN_MODEL_KEYS if name == "model" else None)
         for name, keys in REQUIRED.items():
             if name not in data:
                 extra = " (or a [packing] table instead)" if name == "chain" else ""
@@ -423,20 +442,33 @@ class Scene:
             if not isinstance(spec, (list, tuple)) or not spec:
                 raise InvalidScene(f"chain.materials = {_show(spec)}; allowed: a non-empty list of library names "
                                    "or inline tables, repeated to length n", key="chain.materials")
-            mats = [_material(m, f"chain.materials[{i}]") for i, m in enumerate(spec)]
+            mats = [_material(m, f"chain.materials[{i}]", True) for i, m in enumerate(spec)]
             idx = np.arange(n) % len(mats)
         elif "material" in chain:
-            mats, idx = [_material(chain["material"], "chain.material")], np.zeros(n, dtype=int)
+            mats, idx = [_material(chain["material"], "chain.material", True)], np.zeros(n, dtype=int)
         else:
             raise InvalidScene(f"missing required key chain.material (or chain.materials): {_LIBRARY_HINT}",
                                key="chain.material")
-        arrays = {}
+        props = _choice(data.get("model", {}).get("properties", "constant"), "model.properties",
+                        PROPERTIES)
+        if props == "temperature":
+            mats = [temperature_dependent(m, "chain.material" if "material" in chain else f"chain.materials[{i}]")
+                    for i, m in enumerate(mats)]
+        arrays, tabled = {}, {}
         for f in ("E", "nu", "k", "alpha", "p_y"):
-            if f in chain:
+            if f in chain and isinstance(chain[f], (list, tuple)):  # one table for every particle
+                tab = properties.parse(chain[f], f"chain.{f}", RANGES[f][0], RANGES[f][1])
+                tabled[f] = ((tab,) * n, [f"chain.{f}"] * n)
+                arrays[f] = np.full(n, tab.v[0])
+            elif f in chain:
                 arrays[f] = np.full(n, _number(chain[f], f"chain.{f}", RANGES[f][1], RANGES[f][0]))
             else:
                 arrays[f] = np.array([math.nan if getattr(m, f) is None else getattr(m, f) for m in mats],
                                      dtype=float)[idx]
+                if any(m.table(f) is not None for m in mats):
+                    wheres = ["chain.material" if "material" in chain else f"chain.materials[{int(i)}]"
+                              for i in idx]
+                    tabled[f] = (tuple(mats[int(i)].table(f) for i in idx), [f"{w}.{f}" for w in wheres])
         names = tuple(mats[i].name for i in idx) if len(mats) > 1 else (mats[0].name,) * n
 
         strain = _number(load["strain"], "load.strain", "0 < strain < 1", lambda v: 0 < v < 1)
@@ -451,6 +483,7 @@ class Scene:
             which = "load.h_wall" if "h_cold" not in load and "h_hot" not in load else "load.h_cold, load.h_hot"
             raise InvalidCombination(f"{which}: both walls are insulating (h = 0), so the temperatures are undetermined; "
                                "allowed: h > 0 at one wall at least", key="load.h_wall")
+        tables = _tables(tabled, arrays, t_cold, t_hot, t_ref)
         _check_thermal_change(arrays["alpha"], t_cold, t_hot, t_ref, "alpha" in chain)
 
         solve = dict(SOLVE_DEFAULTS)
@@ -470,13 +503,14 @@ class Scene:
         load_path = _load_path(load.get("path", []), (strain, t_cold, t_hot))
         for s_, tc, th in _states(load_path, (strain, t_cold, t_hot)):
             _check_thermal_change(arrays["alpha"], tc, th, t_ref, "alpha" in chain)
+            _tables(tabled, None, tc, th, t_ref, where="a load.path state's ")
         arrays = {f: frozen_array(a) for f, a in arrays.items()}
         radius = frozen_array(radius)
         frozen = _freeze(data)
         scene = cls(title=title, n=n, radius=radius, material_names=names, strain=strain,
                     t_cold=t_cold, t_hot=t_hot, t_ref=t_ref, h_cold=h_cold, h_hot=h_hot,
                     solve_options=_freeze(solve), cma_options=_freeze(cma), sweep_table=frozen.get("sweep"),
-                    data=frozen, source=source, contact=contact, load_path=load_path, **arrays)
+                    data=frozen, source=source, contact=contact, load_path=load_path, tables=tables, **arrays)
         _check_magnitudes(scene)
         return scene
 
@@ -588,6 +622,29 @@ def _check_depth(data: Mapping, source: str | None) -> None:
             stack.extend((v, depth + 1, f"{where}.{k}" if where else str(k)) for k, v in obj.items())
         elif isinstance(obj, (list, tuple)):
             stack.extend((v, depth + 1, f"{where}[{i}]") for i, v in enumerate(obj))
+
+
+def _tables(tabled: dict, arrays: dict | None, t_cold: float, t_hot: float, t_ref: float,
+            where: str = "") -> tuple:
+    """The scene's tabulated properties ((field, per-particle (Table, value at t_ref) or None), ...), each
+    checked to cover the wall temperatures and t_ref; ``arrays`` (if given) get each tabulated property's
+    value at t_ref (the parameter slot that scales its table)."""
+    out = []
+    temps = {f"{where}load.t_cold": t_cold, f"{where}load.t_hot": t_hot, "load.t_ref": t_ref}
+    for f, (per, keys) in tabled.items():
+        seen = set()
+        for tab, key in zip(per, keys):
+            if tab is not None and id(tab) not in seen:
+                seen.add(id(tab))
+                properties.check_covers(tab, key, temps)
+                if float(tab.value(t_ref)) == 0:
+                    raise InvalidScene(f"{key} is 0 at load.t_ref = {t_ref:g} K; allowed: a table whose value "
+                                       "at t_ref is non-zero (it is the table's scale)", key=key)
+        if arrays is not None:
+            arrays[f] = np.array([arrays[f][i] if tab is None else float(tab.value(t_ref))
+                                  for i, tab in enumerate(per)])
+        out.append((f, tuple(None if tab is None else (tab, float(tab.value(t_ref))) for tab in per)))
+    return tuple(out)
 
 
 def _rebuild(data: dict, source: str | None) -> Scene:
@@ -745,8 +802,9 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
         hint = nearest(table, [t for t in SCHEMA if t != "sweep"])
         raise InvalidScene(f"unknown table {table!r} in key {key!r}" + (f"; did you mean '{hint}'?" if hint else "")
                            + " (allowed: chain, packing, load, solve, model, cma)", key=key)
-    if name not in SCHEMA[table]:
-        exc = _unknown(name, f"[{table}]", SCHEMA[table])
+    allowed = {**SCHEMA[table], **(CHAIN_MODEL_KEYS if table == "model" else {})}
+    if name not in allowed:
+        exc = _unknown(name, f"[{table}]", allowed)
         raise InvalidScene(exc.detail, key=key)
     tab = data.setdefault(table, {})
     if not isinstance(tab, dict):

@@ -123,7 +123,7 @@ def _solve(scene: Scene, options: dict) -> Result:
             return out
         raise
     warnings = list(attempt.notes) + ([why] if why else []) + validity_warnings(scene, c, opts["validity"]) \
-        + yielding.warnings(scene, P, c) + path_validity_warnings(entries, opts["validity"])
+        + yielding.warnings(scene, P, c, attempt.T) + path_validity_warnings(entries, opts["validity"])
     q = chain.chain_quantities(attempt.w, attempt.T, P, c)
     result = Result(scene=scene, converged=True, method=attempt.method, model=attempt.model,
                     iterations=attempt.iterations, residual=res, wall_time=0.0, warnings=warnings,

@@ -27,13 +27,13 @@ class ChainSystem:
     ``jac_z`` its sparse Jacobian; rootfinders and NLPs built on them, cached.
     """
 
-    def __init__(self, n: int, perfect: tuple[bool, bool], law: str = "hertz"):
-        self.n, self.perfect, self.law = n, perfect, law
+    def __init__(self, n: int, perfect: tuple[bool, bool], law: str = "hertz", tables: tuple = ()):
+        self.n, self.perfect, self.law, self.tables = n, perfect, law, tables
         self.n_p = chain.parameter_count(n, law)
         Sym = ca.SX if n <= SX_LIMIT else ca.MX
         z = Sym.sym("z", 2 * n)
         p = Sym.sym("p", self.n_p)
-        P = chain.unpack(p, n, perfect, law)
+        P = chain.unpack(p, n, perfect, law, tables)
         r = chain.scaled_residual(z, P)
         self.residual = ca.Function("residual", [z, p], [r], ["z", "p"], ["r"])
         self._z, self._p, self._r, self._P = z, p, r, P
@@ -101,9 +101,9 @@ class ChainSystem:
 
 
 @functools.lru_cache(maxsize=32)
-def system(n: int, perfect: tuple[bool, bool], law: str = "hertz") -> ChainSystem:
-    """The cached ``ChainSystem`` of a structure."""
-    return ChainSystem(n, perfect, law)
+def system(n: int, perfect: tuple[bool, bool], law: str = "hertz", tables: tuple = ()) -> ChainSystem:
+    """The cached ``ChainSystem`` of a structure (``tables``: tabulated properties, part of the key)."""
+    return ChainSystem(n, perfect, law, tables)
 
 
 def sensitivities_column(sys: ChainSystem, z: np.ndarray, p: np.ndarray, idx: int) -> np.ndarray:

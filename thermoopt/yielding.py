@@ -29,16 +29,24 @@ def pressure_ratio(p_y_contacts: np.ndarray, c: dict) -> np.ndarray:
     return peak_pressure(c["E_star"], c["R_star"], c["a"]) / p_y_contacts
 
 
-def warnings(scene, P: dict, c: dict) -> list[str]:
-    """One line when an elastic law's answer has contacts beyond yield (p0 > p_y); [] otherwise."""
+def warnings(scene, P: dict, c: dict, T=None) -> list[str]:
+    """One line when an elastic law's answer has contacts beyond yield (p0 > p_y); [] otherwise.
+
+    A tabulated p_y is taken at each particle's temperature ``T`` (the answer's)."""
     law = chain.law_of(P)
     if not law.has(contacts.ELASTIC):
         return []  # a law that models yield needs no warning about it
-    cached = scene.__dict__.get("_contact_p_y")  # per scene: its materials do not change
-    if cached is None:
-        p_y = getattr(scene, "p_y", None)
-        cached = contact_p_y(p_y) if p_y is not None and np.any(np.isfinite(p_y)) else False
-        object.__setattr__(scene, "_contact_p_y", cached)
+    p_y_table = dict(getattr(scene, "tables", ())).get("p_y")
+    if p_y_table is not None and T is not None:
+        from .properties import per_particle
+
+        cached = contact_p_y(per_particle(p_y_table, scene.p_y, T))
+    else:
+        cached = scene.__dict__.get("_contact_p_y")  # per scene: its materials do not change
+        if cached is None:
+            p_y = getattr(scene, "p_y", None)
+            cached = contact_p_y(p_y) if p_y is not None and np.any(np.isfinite(p_y)) else False
+            object.__setattr__(scene, "_contact_p_y", cached)
     if cached is False:
         return []
     with np.errstate(invalid="ignore"):

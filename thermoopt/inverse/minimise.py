@@ -160,7 +160,7 @@ class _FullSpace:
 
     def __init__(self, prob: Problem):
         self.prob = prob
-        key = (prob.n, prob.perfect, prob.law, tuple((p.field, p.targets, p.log) for p in prob.free),
+        key = (prob.n, prob.perfect, prob.law, prob.tables, tuple((p.field, p.targets, p.log) for p in prob.free),
                tuple(prob.iu.tolist()), tuple(prob.iT.tolist()), prob.S.tobytes())
         self.solvers = [_full_space_solver(key, prob.S.shape, "exact"),
                         _full_space_solver(key, prob.S.shape, "limited-memory")]
@@ -211,10 +211,10 @@ class _FullSpace:
 
 @functools.lru_cache(maxsize=8)
 def _full_space_solver(key, shape, hessian: str):
-    n, perfect, law, free_sig, iu, iT, S_bytes = key
+    n, perfect, law, tables, free_sig, iu, iT, S_bytes = key
     S = np.frombuffer(S_bytes, dtype=float).reshape(shape)
     k = shape[1]
-    sys = chain_model(n, perfect, law).casadi
+    sys = chain_model(n, perfect, law, tables).casadi
     m = len(iu) + len(iT)
     z = ca.SX.sym("z", 2 * n)
     s = ca.SX.sym("s", k)
@@ -227,7 +227,7 @@ def _full_space_solver(key, shape, hessian: str):
     mask = (S.sum(axis=1) > 0).astype(float)
     p = pb * ca.DM(1 - mask) + ca.mtimes(ca.DM(S), theta)
     r = sys.residual(z, p)
-    P = chain.unpack(p, n, perfect, law)
+    P = chain.unpack(p, n, perfect, law, tables)
     w, T = chain.split(z, P)
     u = P["strain"] * chain.reference_centres(P["radius"]) + w
     pred = ca.vertcat(u[list(iu)], T[list(iT)]) if iu and iT else (u[list(iu)] if iu else T[list(iT)])

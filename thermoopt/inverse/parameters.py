@@ -266,8 +266,25 @@ def fitted_scene_for(scene: Scene, params: list[FreeParameter], values) -> Scene
             per_particle.setdefault(p.field, np.array(getattr(scene, p.field), float))[:] = v
         else:
             per_particle.setdefault(p.field, np.array(getattr(scene, p.field), float))[list(p.targets)] = v
+    tabs = dict(getattr(scene, "tables", ()))
     if per_particle:
-        if all(len(p.targets) == scene.n for p in params if p.field):
+        if tabs:  # tabulated properties: a fitted value scales its table (the slot is its value at t_ref)
+            arrays = {f: np.array(getattr(scene, f), float) for f in _ARRAY_FIELDS}
+            arrays.update(per_particle)
+            for key in ("material", "materials", *_ARRAY_FIELDS):
+                chain_tab.pop(key, None)
+
+            def entry(f, i):
+                e = tabs.get(f, (None,) * scene.n)[i]
+                if e is None:
+                    return float(arrays[f][i])
+                tab, ref = e
+                return tab.scaled(float(arrays[f][i]) / ref).to_list()
+
+            chain_tab["materials"] = [{"name": scene.material_names[i],
+                                       **{f: entry(f, i) for f in _ARRAY_FIELDS
+                                          if f in tabs or math.isfinite(arrays[f][i])}} for i in range(scene.n)]
+        elif all(len(p.targets) == scene.n for p in params if p.field):
             for f, arr in per_particle.items():  # one value for the whole chain: the [chain] override key
                 chain_tab[f] = float(arr[0])
         else:  # per material or particle: write every particle's material out

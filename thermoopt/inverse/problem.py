@@ -60,7 +60,9 @@ class Problem:
         self.mu = len(meas.u)
         self.S = selection_matrix(free, self.n, scene.contact)
         self.law = scene.contact
-        self.kernel, self.dr_dtheta = _kernels(self.n, self.perfect, self.law, self.S.tobytes(), self.S.shape)
+        self.tables = chain.used_tables(scene)  # tabulated properties: part of the structure (a fit scales them)
+        self.kernel, self.dr_dtheta = _kernels(self.n, self.perfect, self.law, self.S.tobytes(), self.S.shape,
+                                               self.tables)
         self.strain_col = [j for j, p in enumerate(free) if p.field is None and "strain" in p.targets]
         self.lo = np.array([p.to_internal(p.lo) for p in free])
         self.hi = np.array([p.to_internal(p.hi) for p in free])
@@ -206,7 +208,7 @@ class Problem:
 
 
 @functools.lru_cache(maxsize=16)
-def _kernels(n: int, perfect: tuple, law: str, S_bytes: bytes, shape: tuple):
+def _kernels(n: int, perfect: tuple, law: str, S_bytes: bytes, shape: tuple, tables: tuple = ()):
     """CasADi functions of one fit's structure: (z, p) -> (r, dr/dz, overlaps) and (z, p) -> dr/dp S.
 
     Built from the chain model (``chain.scaled_residual``, ``chain.contact_state``), once per
@@ -217,7 +219,7 @@ def _kernels(n: int, perfect: tuple, law: str, S_bytes: bytes, shape: tuple):
     Sym = ca.SX if n <= casadi_system.SX_LIMIT else ca.MX
     z = Sym.sym("z", 2 * n)
     p = Sym.sym("p", shape[0])
-    P = chain.unpack(p, n, perfect, law)
+    P = chain.unpack(p, n, perfect, law, tables)
     r = chain.scaled_residual(z, P)
     gamma = chain.contact_state(*chain.split(z, P), P)["gamma"]
     kernel = ca.Function("fit_kernel", [z, p], [r, ca.jacobian(r, z), gamma])
