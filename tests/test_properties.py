@@ -323,3 +323,34 @@ def test_p_y_table_under_hertz_changes_no_structure():
     assert "constant_properties" in model_of(s).features  # the elastic law does not use p_y
     r = thermoopt.solve(s)
     assert any("beyond yield" in w for w in r.warnings)
+
+
+def test_thermal_change_check_uses_the_integral_of_a_table():
+    big = [[250.0, 1e-3], [300.0, 1e-3], [900.0, 2e-3]]  # 600 K at ~1.5e-3 1/K: a radius grows by ~0.9
+    with pytest.raises(InvalidScene, match="more than half"):
+        scene({**SS, "alpha": big}, load={"t_hot": 900.0})
+
+
+def test_plastic_path_with_tables():
+    load = {"strain": 0.01, "t_cold": 300.0, "t_hot": 300.0, "path": [{"t_hot": 330.0}, {"t_hot": 300.0}]}
+    s = scene("SS304", n=5, load=load, contact="thornton-ning", properties="temperature")
+    r = thermoopt.solve(s)
+    assert r.converged and all(e["converged"] for e in r.path)
+    assert r.path[-1]["force"] < r.path[0]["force"]  # heated and cooled back: the plastic set
+    wide = scene("SS304", n=5, load={**load, "strain": 0.002, "path": [{"t_hot": 500.0}, {"t_hot": 300.0}]},
+                 contact="thornton-ning", properties="temperature")
+    # the chain comes loose on the way back; the proof of contact loss uses the constant-property march, so
+    # a table scene may report it as a stalled path (also NoEquilibrium, exit 3) at the same place
+    with pytest.raises(thermoopt.errors.NoEquilibrium, match="path entry 2"):
+        thermoopt.solve(wide)
+
+
+def test_sweep_of_a_table_scene_solves_each_point_with_its_tables():
+    from thermoopt.sweeps import sweep
+
+    s = scene("SS304", n=6, properties="temperature")
+    rows = sweep(s, {"load.t_hot": [500.0, 700.0]}, threads=1)
+    heat = [float(h) for h in rows["heat"]]
+    assert all(bool(c) for c in rows["converged"])
+    for t_hot, h in zip((500.0, 700.0), heat):
+        assert h == pytest.approx(thermoopt.solve(s.replace({"load.t_hot": t_hot})).heat, rel=1e-9)

@@ -55,7 +55,7 @@ def heat_at_force(F, P: dict, T):
     Q = 0 * t_cold
     for _ in range(_HEAT_ITERS):
         R_star = chain.effective_radii(P["radius"] + growth * (T - P["t_ref"]))
-        a = chain.law_of(P).radius_from_force(F, {"E_star": mc["E_star"], "R_star": R_star})
+        a = chain.law_of(P).radius_from_force(F, chain.law_constants(P, mc, mc["E_star"], R_star))
         G = chain.conductances(a, P, mc["k_star"])
         Q = np.where(insulated, 0.0, (t_hot - t_cold) / np.sum(1 / G, axis=0))
         T_new = t_cold + np.cumsum(Q / G[:-1], axis=0)
@@ -74,7 +74,7 @@ def strain_at_force(F, P: dict, T):
     mc = chain.material_constants(P)
     growth = P["radius"] * P["alpha"]
     R_star = chain.effective_radii(P["radius"] + growth * (T - P["t_ref"]))
-    total = chain.half_sum(chain.law_of(P).overlap(F, {"E_star": mc["E_star"], "R_star": R_star}))
+    total = chain.half_sum(chain.law_of(P).overlap(F, chain.law_constants(P, mc, mc["E_star"], R_star)))
     return (total - 2 * np.sum(growth * (T - P["t_ref"]), axis=0)) / mc["L0"], T
 
 
@@ -91,7 +91,7 @@ def force_bound(P: dict, s0):
     t_lo, t_hi = np.minimum(P["t_cold"], P["t_hot"]), np.maximum(P["t_cold"], P["t_hot"])
     th_max = 2 * np.sum(np.maximum(growth * (t_lo - P["t_ref"]), growth * (t_hi - P["t_ref"])), axis=0)
     T_big = np.where(growth >= 0, t_hi, t_lo)
-    c = {"E_star": mc["E_star"], "R_star": chain.effective_radii(P["radius"] + growth * (T_big - P["t_ref"]))}
+    c = chain.law_constants(P, mc, mc["E_star"], chain.effective_radii(P["radius"] + growth * (T_big - P["t_ref"])))
     gap = np.maximum(mc["L0"] * s0 + th_max, 0.0)
     # where no dip is possible (gap 0), a bound of the size of the overlaps at the F -> 0 end is enough
     law = chain.law_of(P)

@@ -12,7 +12,8 @@ the end value (clamped). A scene refuses a table that does not cover both wall
 temperatures and t_ref; since a steady chain without heat sources has every
 particle between the wall temperatures, a solved state never leaves a table
 that passes that check, and an iterate that strays outside it on the way only
-sees the end value (``Table.covers`` tells; the result warns if an answer does).
+sees the end value (``Table.covers`` tells). Clamping rather than an error keeps
+Newton's trial steps, which may overshoot the walls' range, harmless.
 
 ``integral(t_a, T)``: the integral of the table from t_a to T, exact for the
 piecewise-linear (and clamped) function; radii follow

@@ -484,7 +484,7 @@ class Scene:
             raise InvalidCombination(f"{which}: both walls are insulating (h = 0), so the temperatures are undetermined; "
                                "allowed: h > 0 at one wall at least", key="load.h_wall")
         tables = _tables(tabled, arrays, t_cold, t_hot, t_ref)
-        _check_thermal_change(arrays["alpha"], t_cold, t_hot, t_ref, "alpha" in chain)
+        _check_thermal_change(arrays["alpha"], t_cold, t_hot, t_ref, "alpha" in chain, tables)
 
         solve = dict(SOLVE_DEFAULTS)
         solve.update(data.get("solve", {}))
@@ -502,7 +502,7 @@ class Scene:
         _check_law_fields(contact, arrays, mats, idx, chain)
         load_path = _load_path(load.get("path", []), (strain, t_cold, t_hot))
         for s_, tc, th in _states(load_path, (strain, t_cold, t_hot)):
-            _check_thermal_change(arrays["alpha"], tc, th, t_ref, "alpha" in chain)
+            _check_thermal_change(arrays["alpha"], tc, th, t_ref, "alpha" in chain, tables)
             _tables(tabled, None, tc, th, t_ref, where="a load.path state's ")
         arrays = {f: frozen_array(a) for f, a in arrays.items()}
         radius = frozen_array(radius)
@@ -707,13 +707,20 @@ def _radii(r: Any, n: int) -> np.ndarray:
     return np.full(n, _number(r, "chain.radius", "radius > 0 (m), or a list of n", lambda v: v > 0))
 
 
-def _check_thermal_change(alpha: np.ndarray, t_cold: float, t_hot: float, t_ref: float, override: bool) -> None:
+def _check_thermal_change(alpha: np.ndarray, t_cold: float, t_hot: float, t_ref: float, override: bool,
+                          tables: tuple = ()) -> None:
     """Every radius changes by less than MAX_THERMAL_CHANGE between the wall temperatures.
 
     Particle temperatures lie between the walls' (no heat sources), so the
     extremes of alpha (T - t_ref) are at the two wall temperatures.
     """
-    change = np.maximum(np.abs(alpha * (t_cold - t_ref)), np.abs(alpha * (t_hot - t_ref)))
+    entries = dict(tables).get("alpha")
+    if entries is not None:  # a tabulated alpha: its integral from t_ref (monotone in T when alpha keeps its sign)
+        n = len(alpha)
+        change = np.maximum(*[np.abs(properties.per_particle_growth(entries, alpha, np.full(n, t), t_ref))
+                              for t in (t_cold, t_hot)])
+    else:
+        change = np.maximum(np.abs(alpha * (t_cold - t_ref)), np.abs(alpha * (t_hot - t_ref)))
     i = int(np.argmax(change))
     if not change[i] < MAX_THERMAL_CHANGE:
         key = "chain.alpha" if override else "chain.material"
