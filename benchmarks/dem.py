@@ -401,8 +401,24 @@ def _case(label: str, alpha: float, r, t_ours: float, lg: dict, p) -> dict:
         "f_ours": fo, "f_lg": ft, "wall_ours": w_ours[wsel], "wall_lg": w_lg[wsel],
         "T_diff": float(np.max(np.abs(T_lg[live] - T_ours[live]))) if live.any() else float("nan"),
         "residual_lg": float(np.max(np.abs(np.c_[at["fx"], at["fy"], at["fz"]]))),
+        "contact_residual_lg": _contact_residual(at, pr),
         "history": lg["history"], "thermo": lg["thermo"], "rattlers": len(q["rattlers"]),
     }
+
+
+def _contact_residual(at: dict, pr: dict) -> float:
+    """Largest net contact force on a sphere (N) in LIGGGHTS' dumps: pair forces (on the first id,
+    opposite on the second) plus wall forces. Unlike ``fx`` it leaves out the viscous damping, which
+    balances what the contacts leave while a slow mode still creeps."""
+    idx = {int(v): n for n, v in enumerate(at["id"])}
+    i = np.array([idx[int(v)] for v in pr["c_pl[1]"]], dtype=int)
+    j = np.array([idx[int(v)] for v in pr["c_pl[2]"]], dtype=int)
+    f = np.c_[pr["c_pl[4]"], pr["c_pl[5]"], pr["c_pl[6]"]]
+    net = np.zeros((len(idx), 3))
+    np.add.at(net, i, f)
+    np.add.at(net, j, -f)
+    net[:, 2] += at["f_force_cold[3]"] + at["f_force_hot[3]"]
+    return float(np.abs(net).max())
 
 
 def rel(a: float, b: float) -> float:
@@ -433,7 +449,8 @@ def _rows(c: dict) -> list[tuple[str, str]]:
         ("per-contact max abs(F_LIGGGHTS - F_ours) / mean F (pairs)", f"{np.abs(ft - fo).max() / fo.mean():.2e}"),
         ("  max relative difference, pairs above 1 % of mean F", f"{dev.max():.2e} ({big.sum()} pairs)"),
         ("per-particle wall force max relative difference", f"{wdev.max():.2e}"),
-        ("LIGGGHTS max net force on a sphere / mean pair force", f"{c['residual_lg'] / fo.mean():.1e}"),
+        ("LIGGGHTS max net contact force on a sphere / mean pair force", f"{c['contact_residual_lg'] / fo.mean():.1e}"),
+        ("  the same with its viscous damping force (dump fx, fy, fz)", f"{c['residual_lg'] / fo.mean():.1e}"),
         ("heat flow Q: thermoopt (2ak) / LIGGGHTS (W)", f"{c['Q_ours']:.6g} / {c['Q_lg']:.6g}"),
         ("Q ratio LIGGGHTS / thermoopt", f"{c['Q_lg'] / c['Q_ours']:.5f}"),
         ("conductance ratio, their law / 2ak, per contact (min..max)", f"{lr.min():.5f}..{lr.max():.5f}"),
@@ -553,7 +570,9 @@ def markdown(c: dict) -> str:
             "spheres' E and k, making it the rigid, perfectly conducting plane of MODEL.md (h_wall = inf).",
             "- **Friction and damping**: `tangential no_history` with friction 0 (no tangential force); "
             f"normal dashpots (restitution {RESTITUTION}) and a global `fix viscous` settle the packing. "
-            "They change the path, not the static state.",
+            "They change the path, not the static state; but while a slow mode still creeps the viscous force "
+            "balances part of the contacts' imbalance, so the net contact force (from the pair and wall "
+            "dumps) is the honest residual, not the dumped fx, fy, fz.",
             "- **Scaling**: masses are real (density scaling would lengthen dt by sqrt(factor), not cut "
             "the step count, which the stiffness-to-mass ratio sets). The heat capacity is scaled (factor "
             "in the table) to make a sphere's thermal time about 20 steps; with the real c_p it is of "
