@@ -7,7 +7,10 @@ polydisperse one (the same FCC sites, every radius shrunk by a seeded uniform
 fraction in [0, 0.2 %), so some contacts open and the forces spread). Each
 row is the median wall time of ``thermoopt.solve`` over ``--repeat`` runs
 (a fresh scene each run; the verification and stability check included),
-with its method, iterations, residual and rattlers.
+with its method, iterations, residual and rattlers. Random rows: a jammed
+packing from ``thermoopt.packing.random.random_packing`` (spheropack's
+Lubachevsky-Stillinger, radii spread 10 %, seed 1), generated once per run
+(not timed), solved ``--repeat`` times.
 """
 from __future__ import annotations
 
@@ -19,13 +22,15 @@ import thermoopt
 
 TARGETS = {1_000: 1.0, 10_000: 10.0}
 SIZES = {1_000: [6, 6, 7], 10_000: [14, 14, 13]}  # 1,008 and 10,192 spheres
+RANDOM_SIZES = (200, 1_000)
+LOAD = {"strain": 0.005, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e6}
 
 
 def packing_scene(cells, spread: float) -> thermoopt.Scene:
     return thermoopt.Scene.from_dict({
         "packing": {"lattice": "fcc", "cells": list(cells), "radius": 1e-3, "material": "SS304",
                     "radius_spread": spread, "seed": 1},
-        "load": {"strain": 0.005, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e6}})
+        "load": LOAD})
 
 
 def run(sizes: dict, repeat: int) -> list[list]:
@@ -45,13 +50,36 @@ def run(sizes: dict, repeat: int) -> list[list]:
     return rows
 
 
+def run_random(sizes, repeat: int) -> list[list]:
+    from thermoopt.packing.random import random_packing
+    from thermoopt.packing.scene import PackingScene
+
+    rows = []
+    for n in sizes:
+        p = random_packing(n, 1e-3, spread=0.1, seed=1, method="ls")
+        times, r = [], None
+        for _ in range(repeat):
+            s = PackingScene.from_packing(p, LOAD)
+            t = time.perf_counter()
+            r = thermoopt.solve(s)
+            times.append(time.perf_counter() - t)
+        med = statistics.median(times)
+        goal = TARGETS.get(n)
+        rows.append([s.n, "random (LS, radii +-10 %)", r.method, r.iterations, f"{r.residual:.1e}", len(r.rattlers),
+                     f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no"])
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 1,000 only")
+    ap.add_argument("--no-random", action="store_true", help="lattices only (random packings need spheropack)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per row (median reported)")
     args = ap.parse_args(argv)
     sizes = {1_000: SIZES[1_000]} if args.quick else SIZES
     rows = run(sizes, args.repeat)
+    if not args.no_random:
+        rows += run_random(RANDOM_SIZES[:1] if args.quick else RANDOM_SIZES, args.repeat)
     head = ["N", "packing", "method", "iterations", "residual", "rattlers", "median s", "target s", "met"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))

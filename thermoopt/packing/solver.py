@@ -54,6 +54,9 @@ TIGHTER = 1e-2
 STAGGERED_SWEEPS = 15
 #: Outer passes (search, solve, search again) before giving up on a stable contact set.
 MAX_OUTER = 12
+#: Scaled force residual below which energy minimisation takes the full stiffness (quadratic convergence);
+#: above it, the positive part k_n n n^T only, which gives descent without being drawn to saddles.
+NEAR_MINIMUM = 1e-3
 
 
 @dataclass
@@ -179,6 +182,15 @@ def _regularised_solve(J: sp.spmatrix, rhs: np.ndarray, sys: "_System | None" = 
     return linalg.solve(A, -rhs, symmetric=symmetric, split=split, dim=dim, cache=cache)
 
 
+def _damped(J: sp.spmatrix, damping: dict) -> sp.spmatrix:
+    """J - lam mean|diag J| I: the force Jacobian with a Levenberg-Marquardt shift (``minimise_energy``)."""
+    lam = damping["lam"]
+    if lam <= 0:
+        return J
+    d = float(np.abs(J.diagonal()).mean()) if J.shape[0] else 0.0
+    return J - lam * d * sp.identity(J.shape[0], format="csr")
+
+
 def _cap(sys: _System, dz: np.ndarray) -> float:
     """Largest step fraction that moves no centre by more than R/4 and no temperature by more than |dT|/2."""
     m = sys.model
@@ -242,16 +254,32 @@ def newton(sys: _System, tol: float, max_iter: int, accept: float | None = None)
                            reason="max_iter", iterations=max_iter, residual=norm)
 
 
-def minimise_energy(sys: _System, tol: float, max_iter: int, escape: bool = True) -> tuple[np.ndarray, int, float]:
-    """Positions minimising the elastic energy at frozen temperatures (``sys`` of mechanics unknowns).
+def minimise_energy(sys: _System, tol: float, max_iter: int, escape: bool = True,
+                    reach: float | None = None, damping: dict | None = None) -> tuple[np.ndarray, int, float, bool]:
+    """Positions minimising the elastic energy at frozen temperatures (``sys`` of mechanics unknowns);
+    returns (z, iterations, max |r|, moved).
 
     Newton on the energy: the full stiffness where it gives a descent
     direction, else its positive semi-definite part k_n n n^T; Armijo
     backtracking on the energy (on the residual once the energy stops
     resolving the decrease). With ``escape``, a converged saddle is left
     along its most negative curvature direction, and minimisation resumes.
+
+    ``reach`` (m): the candidate contacts are only complete for spheres that
+    stay within ``reach`` of where the search was made, so no step moves a
+    coordinate further than that, and once one has moved past reach/2 this
+    returns early with ``moved`` True for the caller to search again.
+
+    ``damping`` {"lam": value}, kept by the caller across calls: a
+    Levenberg-Marquardt shift lam (relative to the mean stiffness diagonal)
+    added to the Hessian. Far from equilibrium (an affinely compressed random
+    packing) the Newton step is dominated by the softest modes (spheres held
+    by one or two contacts) and would be cut to a sliver by the step cap for
+    every sphere; the shift turns it towards scaled steepest descent there and
+    vanishes (lam / 4 per full step) as the minimum is approached.
     """
     z = np.zeros(sys.size)
+    damping = {"lam": 0.0} if damping is None else damping
     g, ev = sys.residual(z, derivatives=True)  # scaled force = -gradient of the energy
     it = 0
     escapes = 0
@@ -259,10 +287,10 @@ def minimise_energy(sys: _System, tol: float, max_iter: int, escape: bool = True
         norm = float(np.abs(g).max()) if len(g) else 0.0
         if norm <= tol:
             if not escape or escapes >= 5:
-                return z, it, norm
+                return z, it, norm, False
             lam, v = stiffness_eigen(sys.model, ev, sys)
             if lam is None or lam >= -1e-8:
-                return z, it, norm
+                return z, it, norm, False
             # leave the saddle along v: the energy falls to second order either way
             escapes += 1
             E0 = ev.energy
@@ -275,7 +303,7 @@ def minimise_energy(sys: _System, tol: float, max_iter: int, escape: bool = True
                         best = (zt, gt, evt)
                         break
             if best is None:
-                return z, it, norm
+                return z, it, norm, False
             z, g, ev = best
             continue
         if it >= max_iter:
@@ -285,14 +313,20 @@ def minimise_energy(sys: _System, tol: float, max_iter: int, escape: bool = True
         # H = -J (the force Jacobian is minus the energy Hessian); descent direction p: H p = g
         large = sys.size > linalg.DIRECT_MAX
         try:
-            if large:  # Krylov needs a definite matrix: the positive part of the stiffness
+            # Krylov needs a definite matrix: the positive part of the stiffness. Far from the minimum the
+            # full stiffness (negative geometric terms) draws Newton to saddles: the positive part there too
+            if large or norm > NEAR_MINIMUM:
                 raise linalg.SingularMatrix("large system")
-            p = -_regularised_solve(sys.jacobian(ev), g, sys)
+            p = -_regularised_solve(_damped(sys.jacobian(ev), damping), g, sys)
             if not float(g @ p) > 0:
                 raise linalg.SingularMatrix("not a descent direction")
         except linalg.SingularMatrix:
-            p = -_regularised_solve(sys.jacobian(ev, geometric=False), g, sys, symmetric=True)
+            p = -_regularised_solve(_damped(sys.jacobian(ev, geometric=False), damping), g, sys, symmetric=True)
         t = _cap(sys, p)
+        if reach is not None:
+            big = float(np.abs(p).max()) * sys.model.ell if len(p) else 0.0
+            if big * t > 0.5 * reach:
+                t = 0.5 * reach / big
         E0, phi = ev.energy, float(g @ g)
         slope = float(g @ p) * sys.model.F_s * sys.model.ell  # -dE/dt at t = 0 (J)
         for _ in range(30):
@@ -305,8 +339,12 @@ def minimise_energy(sys: _System, tol: float, max_iter: int, escape: bool = True
         else:
             raise ConvergenceError(f"energy minimisation: the line search stalled (residual {norm:.3g})",
                                    reason="line search", iterations=it, residual=norm)
+        # trust-region-like: a full step relaxes the damping, a cut one tightens it
+        damping["lam"] = damping["lam"] / 4 if t >= 1 else (damping["lam"] if t > 0.3 else 4 * damping["lam"] + 1e-3)
         z = z + t * p
         g, ev = sys.residual(z, derivatives=True)
+        if reach is not None and len(z) and float(np.abs(z).max()) * sys.model.ell > 0.5 * reach:
+            return z, it, float(np.abs(g).max()), True
 
 
 def stiffness_eigen(model: nw.Model, ev: nw.Evaluation, sys: _System):
@@ -335,32 +373,109 @@ def stiffness_eigen(model: nw.Model, ev: nw.Evaluation, sys: _System):
 
 
 # ----------------------------------------------------------------- the outer loop
+def search_margin(model: nw.Model) -> float:
+    """Distance (m) within which a pair counts as a candidate contact: the Verlet skin of the solves."""
+    return max(10 * model.ell, 0.01 * 2 * float(np.mean(model.R_ref)))
+
+
+def relax(model, cs, active, x, T, tol, max_iter, escape=True):
+    """Minimise the elastic energy at frozen T with the candidates re-searched on the fly; (x, cs, iterations).
+
+    A jammed random packing compressed affinely is far from equilibrium: its
+    spheres move by many overlap scales, past the skin of the first search.
+    On a frozen candidate set they would pass through neighbours they were
+    never told about (and the minimiser may then let the whole packing fall
+    apart: a false "loose"), so every time a sphere has moved half the skin
+    the search is repeated about the current state (a Verlet list).
+    """
+    margin = search_margin(model)
+    total = 0
+    damping = {"lam": 0.0}
+    for _ in range(100 * max_iter):
+        mech = _System(model, cs, active, x, T, "mechanics")
+        # saddles are left along negative curvature once, on the first sweep; the final check reports
+        # descent on the energy converges linearly where contacts keep opening and closing: more steps
+        z, k, _, moved = minimise_energy(mech, tol=max(tol, 1e-9), max_iter=max(10 * max_iter - total, 1),
+                                         escape=escape and mech.size <= STABILITY_MAX_DOF, reach=margin,
+                                         damping=damping)
+        total += k
+        x, _ = mech.state(z)
+        if not moved:
+            return x, cs, total
+        cs = nw.search(model, x, T, margin, active)
+    raise ConvergenceError("energy minimisation: the candidate contacts kept moving", reason="max_iter",
+                           iterations=total)
+
+
+def heat_balance(sys: _System) -> np.ndarray:
+    """Temperatures (K) balancing the heat at frozen contacts: one linear solve (``sys`` of heat unknowns).
+
+    At frozen positions and conductances G the heat balance is linear in T.
+    The radii's dependence on T is left to the next energy minimisation: the
+    full heat Newton would carry dG/dT = dG/dgamma 2 R alpha, which grows as
+    1/sqrt(gamma) at a barely closed contact, predicts a huge conductance
+    change, and opens the contact (a stalled line search).
+    """
+    r, ev = sys.residual(np.zeros(sys.size), derivatives=True)
+    for key in ("p_dG_dg", "p_dG_dR", "w_dG_dg", "w_dG_dR"):
+        ev.data[key] = np.zeros_like(ev.data[key])
+    dz = _regularised_solve(sys.jacobian(ev), -r, sys)
+    return sys.state(dz)[1]
+
+
+LOOSE = ("no closed load path: the packing is loose at this strain (with every sphere free and at its largest "
+         "radius between the wall temperatures, minimising the elastic energy leaves no force on the hot wall)")
+
+
+def prove_loose(model, x, tol, max_iter):
+    """(relaxed centres, loose): minimise the energy with every sphere free and every radius at its largest.
+
+    Temperatures stay between the wall temperatures, and a radius is linear
+    in T, so each sphere is largest at one of them. If the packing carries no
+    force on the hot wall even then, no temperature field makes it carry
+    load: "loose" is then a fact, not a guess from a failed solve.
+    """
+    T_big = np.where(model.alpha >= 0, max(model.t_cold, model.t_hot), min(model.t_cold, model.t_hot)).astype(float)
+    everyone = np.ones(model.n, bool)
+    cs = nw.search(model, x, T_big, search_margin(model), everyone)
+    x, cs, _ = relax(model, cs, everyone, x, T_big, tol, max_iter, escape=False)
+    ev = nw.evaluate(model, nw.search(model, x, T_big, 0.0), x, T_big)
+    hot = np.asarray(model.walls, dtype=object)[ev.cs.wall_kind] == "hot" if len(ev.cs.wall_i) else np.zeros(0, bool)
+    return x, not float(ev.w_F[hot].sum()) > 0
+
+
 def _inner(model, cs, active, x, T, method, tol, max_iter, notes):
     """One solve on the candidate contacts ``cs``; returns (x, T, active, cs, iterations)."""
     gmin = grazing_overlap(model, tol)
     if method == "staggered":
-        iters, hand_over = 0, 1e-2  # coupled residual at which Newton takes over (tightened if it fails)
+        omega, last = 1.0, math.inf
+        iters, hand_over = 0, 1e-4  # coupled residual at which Newton takes over (tightened if it fails)
         for sweep in range(STAGGERED_SWEEPS):
-            mech = _System(model, cs, active, x, T, "mechanics")
-            # saddles are left along negative curvature once, on the first sweep; the final check reports
-            # descent on the energy converges linearly where contacts keep opening and closing: more steps
-            z, k, _ = minimise_energy(mech, tol=max(tol, 1e-9), max_iter=10 * max_iter,
-                                      escape=sweep == 0 and mech.size <= STABILITY_MAX_DOF)
-            x, _ = mech.state(z)
+            x, cs, k = relax(model, cs, active, x, T, tol, max_iter, escape=sweep == 0)
             # spheres the minimisation let go of are rattlers now: leave them out of the heat balance
             keep = wall_connected(model, nw.evaluate(model, cs, x, T), gmin) & active
             if not keep.any():
-                raise ContactLost("no closed load path: the minimised packing joins no sphere to a wall",
-                                  method=method, iterations=iters + k)
+                x_free, loose = prove_loose(model, x, tol, max_iter)
+                if loose:
+                    raise ContactLost(LOOSE, method=method, iterations=iters + k)
+                raise ContactLost("no closed load path at the temperatures of the heat balance: minimising the "
+                                  "elastic energy there lets every sphere go (at its largest radii the packing would "
+                                  "carry load; it opens as it cools)", method=method, iterations=iters + k)
             if not np.array_equal(keep, active):
                 active, cs = keep, cs.restrict(keep)
             heat = _System(model, cs, active, x, T, "heat")
-            z, k2, _ = newton(heat, tol=max(tol, 1e-9), max_iter=max_iter)
-            _, T = heat.state(z)
+            T_heat, k2 = heat_balance(heat), 1
+            # a contact opening and closing between sweeps (heating a sphere that barely touches a wall pushes
+            # it off, cooling lets it back) makes the alternation cycle: under-relax the heat update then
+            T = np.where(active, T + omega * (T_heat - T), T_heat)
             iters += k + k2
             full = _System(model, cs, active, x, T, "coupled")
             r, _ = full.residual(np.zeros(full.size))
-            if len(r) and float(np.abs(r).max()) > hand_over and sweep < STAGGERED_SWEEPS - 1:
+            now = float(np.abs(r).max()) if len(r) else 0.0
+            if now > 0.5 * last:
+                omega = max(omega / 2, 1 / 16)
+            last = now
+            if now > hand_over and sweep < STAGGERED_SWEEPS - 1:
                 continue
             try:
                 z, k, _ = newton(full, TIGHTER * tol, max_iter, accept=tol)
@@ -380,7 +495,7 @@ def _inner(model, cs, active, x, T, method, tol, max_iter, notes):
 def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, tol: float, max_iter: int,
                   notes: list) -> Answer:
     """Solve on a contact set that the KD-tree search confirms at the answer (module docstring, 1-2)."""
-    margin = max(10 * model.ell, 0.01 * 2 * float(np.mean(model.R_ref)))
+    margin = search_margin(model)
     iterations = 0
     everyone = np.ones(model.n, bool)
     gmin = grazing_overlap(model, tol)
@@ -388,9 +503,16 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
     active = wall_connected(model, ev, gmin)
     for outer in range(MAX_OUTER):
         if not active.any():
-            raise ContactLost("no closed load path: no sphere is joined to the cold or hot wall by closed contacts "
-                              "(the packing is loose at this strain and these temperatures)", method=method,
-                              iterations=iterations)
+            # the start joins nothing to the walls; that is a verdict only if the minimised packing agrees
+            x_free, loose = prove_loose(model, x, tol, max_iter)
+            if loose:
+                raise ContactLost(LOOSE, method=method, iterations=iterations)
+            x = x_free
+            active = wall_connected(model, nw.evaluate(model, nw.search(model, x, T, 0.0), x, T), gmin)
+            if not active.any():
+                raise ConvergenceError(f"{method}: no sphere is joined to the walls at the start, though the "
+                                       "packing at its largest radii carries load", reason="load path",
+                                       iterations=iterations)
         cs = nw.search(model, x, T, margin, active)
         x, T, active, cs, k = _inner(model, cs, active, x, T, method, tol, max_iter, notes)
         iterations += k
@@ -517,7 +639,10 @@ def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
             except NoEquilibrium:
                 pass  # the network solver decides
     if method == "auto":
-        order = ["newton", "staggered"]
+        # a lattice starts at (or next to) its equilibrium, where coupled Newton converges in a few steps;
+        # a random packing compressed affinely is far from it (spheres move by many overlap scales and
+        # the stiffness is indefinite there), where Newton wanders: minimise the energy first
+        order = ["newton", "staggered"] if scene.spec.get("lattice") else ["staggered", "newton"]
     else:
         order = [method]
     x, T = start_state(model) if guess is None else guess
