@@ -18,4 +18,4 @@ def test_tangent_solves_the_linearised_equations():
 def test_singular_jacobian_is_a_convergence_error():
     J = ca.sparsify(ca.DM([[1.0, 1.0], [1.0, 1.0]]))
     with pytest.raises(ConvergenceError, match="singular"):
-        implicit.solve(J, np.array([1.0, 0.0]))
+        implicit.Linearisation(J).solve(np.array([1.0, 0.0]))

@@ -360,7 +360,8 @@ def residual_floor(w, T, P, c=None, F_s=None, Q_s=None) -> float:
 
 
 def residual_norm(w, T, P) -> float:
-    """max |scaled per-particle residual|, in numpy (the verifier every answer passes)."""
+    """max |per-particle residual| on the pre-solve scales F_s, Q_s: a stopping test for iterations
+    (the staggered corrector); whether an answer is accepted is ``verify.check``'s verdict."""
     rF, rQ = residual(np.asarray(w, float), np.asarray(T, float), P)
     if not (np.all(np.isfinite(rF)) and np.all(np.isfinite(rQ))):
         return math.inf

@@ -49,7 +49,3 @@ def tangent(J: ca.DM, dr_dp) -> np.ndarray:
     """dz/dp at one state, for a single use of its Jacobian."""
     return Linearisation(J).tangent(dr_dp)
 
-
-def solve(J: ca.DM, rhs) -> np.ndarray:
-    """J^-1 rhs for a single use of J (a Newton step)."""
-    return Linearisation(J).solve(rhs)
