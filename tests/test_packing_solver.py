@@ -219,7 +219,7 @@ def test_continuation_in_dT_matches_the_direct_solve():
 
     v = verify_packing(solver.build_model(s), a.x, a.T, a.active, 1e-10)
     assert v.ok
-    assert v.evaluation.w_F[v.evaluation.cs.wall_kind == 1].sum() == pytest.approx(direct.force, rel=1e-9)
+    assert v.contacts.w_F[v.contacts.cs.wall_kind == 1].sum() == pytest.approx(direct.force, rel=1e-9)
 
 
 def test_stable_lattices_pass_the_stiffness_check():
@@ -239,4 +239,44 @@ def test_continuation_in_strain_matches_the_direct_solve():
     assert a.method == "newton:continuation-strain"
     v = verify_packing(solver.build_model(s), a.x, a.T, a.active, 1e-10)
     assert v.ok
-    assert v.evaluation.w_F[v.evaluation.cs.wall_kind == 1].sum() == pytest.approx(direct.force, rel=1e-8)
+    assert v.contacts.w_F[v.contacts.cs.wall_kind == 1].sum() == pytest.approx(direct.force, rel=1e-8)
+
+
+# ------------------------------------------------------------------ the one verifier judges packings too
+def test_packings_are_judged_by_the_core_verifier_with_the_core_statuses():
+    from thermoopt import Status, Verdict
+    from thermoopt.packing import solver
+    from thermoopt.packing.verify import verify_packing
+
+    s = scene({"lattice": "fcc", "cells": [2, 2, 2], "radius": 1e-3, "material": "SS304"})
+    r = thermoopt.solve(s)
+    chain = thermoopt.solve(Scene.from_dict({"chain": {"n": 4, "radius": 1e-3, "material": "SS304"}, "load": LOAD}))
+    assert r.status == chain.status == "CONVERGED" and r.to_dict()["status"] == "CONVERGED"
+    model = solver.build_model(s)
+    x, T = r.state
+    active = np.isfinite(T)
+    v = verify_packing(model, x, T, active, 1e-10)
+    assert isinstance(v, Verdict) and v.status == Status.CONVERGED and v.ok and v.reason == ""
+    # a solved sphere left out while it still presses on its neighbours: the contact set is incomplete
+    out = active.copy()
+    out[0] = False
+    v = verify_packing(model, x, T, out, 1e-10)
+    assert v.status == Status.INCOMPLETE and not v.ok and "was not solved" in v.reason
+    # every sphere moved off the hot wall: no load path (the core's CONTACT_OPEN)
+    low = x.copy()
+    low[:, 2] -= 0.5e-3
+    v = verify_packing(model, low, T, active, 1e-10)
+    assert v.status == Status.CONTACT_OPEN and "load path" in v.reason
+    # one sphere pushed 1e-3 of a radius sideways: a residual failure naming that sphere (0-based, as the JSON)
+    bad = x.copy()
+    bad[5, 0] += 1e-6
+    v = verify_packing(model, bad, T, active, 1e-10)
+    assert v.status == Status.RESIDUAL and f"(sphere {v.worst})" in v.reason and v.residual > 1e-6
+
+
+def test_a_failed_packing_result_carries_the_verifier_status():
+    load = {"strain": 0.001, "t_cold": 150.0, "t_hot": 150.0, "t_ref": 300.0, "h_wall": 1e6}
+    s = scene({"lattice": "fcc", "cells": [2, 2, 2], "radius": 1e-3, "material": "PTFE"}, load)
+    r = thermoopt.solve(s, on_failure="return")
+    assert not r.converged and r.status == "NO_EQUILIBRIUM"  # proven loose: no state to judge
+    assert r.to_dict()["status"] == r.status

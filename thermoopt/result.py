@@ -38,25 +38,20 @@ class ContinuationPath:
 
 
 @dataclass
-class Result(JsonOutput):
-    """An equilibrium of a scene (or, with ``on_failure="return"``, the record of a failure).
+class ResultBase(JsonOutput):
+    """What a chain's ``Result`` and a packing's ``PackingResult`` share: the diagnostics of a solve.
 
-    Chain: ``force`` (N), ``heat`` (W, hot to cold), ``stress`` (Pa), ``k_eff``
-    (W/(m K)). Per particle (cold wall first): ``x`` (m), ``T`` (K), ``R`` (m),
-    ``u`` (m), ``u_nd``. Per contact (wall-1, 1-2, ..., N-wall): ``overlap``
-    (m), ``contact_radius`` (m), ``contact_force`` (N), ``contact_heat`` (W).
-    Diagnostics: ``method``, ``model`` ('decoupled', 'reduced' or 'full'),
-    ``iterations``, ``residual`` (max per-particle residual relative to the
-    answer's own force and heat flow), ``status`` (the name of the
-    verifier's ``verify.Status``: CONVERGED, AT_FLOOR, or why there is no
-    answer), ``wall_time`` (s), ``warnings``, ``message``. ``path``: one summary per
-    ``load.path`` entry (``force``, ``heat``, ``converged``, the load
-    reached, ``steps``, ``turns``, ``dissipated``; see ``thermoopt.paths``),
-    empty without a path; ``continuation``: the states a continuation visited.
-    A result of a scene with a path is its last state (``params`` hold that
-    load and the contacts' history); a failed one keeps the entries reached
-    in ``path``, and the last state reached in ``state`` and ``params``.
+    ``converged``; ``method``; ``model`` (the model kind that answered);
+    ``iterations``; ``residual`` (the verifier's largest per-particle residual,
+    relative to the answer's own force and heat flow); ``wall_time`` (s);
+    ``warnings``; ``message`` (why there is no answer); ``quantities`` (read as
+    attributes: ``result.force``); ``state``: the verified unknowns;
+    ``error``: the exception of a failure; ``status``: the name of the one
+    verifier's ``verify.Status`` (CONVERGED, AT_FLOOR, or why there is no answer).
     """
+
+    #: ``model`` of a failure whose error does not name one
+    failed_model = ""
 
     scene: Any
     converged: bool
@@ -68,10 +63,7 @@ class Result(JsonOutput):
     warnings: list
     message: str = ""
     quantities: dict = field(default_factory=dict, repr=False)
-    continuation: ContinuationPath | None = field(default=None, repr=False)
-    path: list = field(default_factory=list, repr=False)
-    state: tuple | None = field(default=None, repr=False)  # (w, T): the verified unknowns
-    params: dict | None = field(default=None, repr=False)
+    state: tuple | None = field(default=None, repr=False)
     error: Exception | None = field(default=None, repr=False)
     status: str = "CONVERGED"
 
@@ -82,20 +74,57 @@ class Result(JsonOutput):
         raise AttributeError(name)
 
     @classmethod
+    def failure(cls, scene, error: Exception, method: str, wall_time: float) -> "ResultBase":
+        """The record of a solve that raised ``error`` (``on_failure="return"``); ``wall_time`` in s."""
+        from .verify import failure_status
+
+        info = getattr(error, "info", {})
+        res = info.get("residual")
+        return cls(status=failure_status(error).name, scene=scene, converged=False, method=method,
+                   model=info.get("model", cls.failed_model), iterations=int(info.get("iterations", 0) or 0),
+                   residual=float(res) if res is not None else math.nan, wall_time=wall_time,
+                   warnings=list(info.get("backend", [])), message=str(error), error=error)
+
+    def diagnostics(self) -> dict:
+        """The JSON keys every result starts with (INTERFACE.md)."""
+        return {"converged": self.converged, "status": self.status, "method": self.method, "model": self.model,
+                "iterations": int(self.iterations),
+                "residual": None if not math.isfinite(self.residual) else float(self.residual),
+                "wall_time": float(self.wall_time)}
+
+    def solved_by(self) -> str:
+        """The summary's line on how the answer was found."""
+        return (f"solved by {self.method} ({self.model} model) in {self.iterations} iterations, "
+                f"{self.wall_time * 1e3:.3g} ms, residual {self.residual:.2e}")
+
+
+@dataclass
+class Result(ResultBase):
+    """An equilibrium of a scene (or, with ``on_failure="return"``, the record of a failure).
+
+    Chain: ``force`` (N), ``heat`` (W, hot to cold), ``stress`` (Pa), ``k_eff``
+    (W/(m K)). Per particle (cold wall first): ``x`` (m), ``T`` (K), ``R`` (m),
+    ``u`` (m), ``u_nd``. Per contact (wall-1, 1-2, ..., N-wall): ``overlap``
+    (m), ``contact_radius`` (m), ``contact_force`` (N), ``contact_heat`` (W).
+    Diagnostics as ``ResultBase``, ``model`` 'decoupled', 'reduced' or 'full';
+    ``state`` is (w, T), ``params`` the parameter mapping. ``path``: one summary per
+    ``load.path`` entry (``force``, ``heat``, ``converged``, the load
+    reached, ``steps``, ``turns``, ``dissipated``; see ``thermoopt.paths``),
+    empty without a path; ``continuation``: the states a continuation visited.
+    A result of a scene with a path is its last state (``params`` hold that
+    load and the contacts' history); a failed one keeps the entries reached
+    in ``path``, and the last state reached in ``state`` and ``params``.
+    """
+
+    continuation: ContinuationPath | None = field(default=None, repr=False)
+    path: list = field(default_factory=list, repr=False)
+    params: dict | None = field(default=None, repr=False)
+
+    @classmethod
     def from_state(cls, scene, P, w, T, **diag) -> "Result":
         q = {k: (float(v) if np.ndim(v) == 0 else np.asarray(v, dtype=float))
              for k, v in chain.chain_quantities(w, T, P).items()}
         return cls(scene=scene, converged=True, quantities=q, state=(np.asarray(w), np.asarray(T)), params=P, **diag)
-
-    @classmethod
-    def failure(cls, scene, error, method: str, wall_time: float) -> "Result":
-        from .verify import failure_status
-
-        info = getattr(error, "info", {})
-        return cls(status=failure_status(error).name, scene=scene, converged=False, method=method, model=info.get("model", ""),
-                   iterations=int(info.get("iterations", 0) or 0),
-                   residual=float(info.get("residual", math.nan) if info.get("residual") is not None else math.nan),
-                   wall_time=wall_time, warnings=list(info.get("backend", [])), message=str(error), error=error)
 
     # ------------------------------------------------------------ output
     def to_dict(self) -> dict:
@@ -103,10 +132,7 @@ class Result(JsonOutput):
         q = self.quantities
         lst = lambda k: [float(v) for v in q[k]] if k in q else []
         out = {
-            "converged": self.converged, "status": self.status, "method": self.method, "model": self.model,
-            "iterations": int(self.iterations),
-            "residual": None if not math.isfinite(self.residual) else float(self.residual),
-            "wall_time": float(self.wall_time),
+            **self.diagnostics(),
             "force": q.get("force"), "heat": q.get("heat"), "stress": q.get("stress"), "k_eff": q.get("k_eff"),
             "particles": {"x": lst("x"), "T": lst("T"), "radius": lst("R"), "u": lst("u"), "u_nd": lst("u_nd")},
             "contacts": {"overlap": lst("overlap"), "contact_radius": lst("contact_radius"),
@@ -128,8 +154,7 @@ class Result(JsonOutput):
         q = self.quantities
         lines = [
             f"{s.title or 'scene'}: {s.describe()}" + (f", {s.contact} contacts" if s.contact != "hertz" else ""),
-            f"solved by {self.method} ({self.model} model) in {self.iterations} iterations, "
-            f"{self.wall_time * 1e3:.3g} ms, residual {self.residual:.2e}",
+            self.solved_by(),
             f"  force  F     = {q['force']:.6g} N",
             f"  heat   Q     = {q['heat']:.6g} W",
             f"  stress sigma = {q['stress']:.6g} Pa",

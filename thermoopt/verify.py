@@ -47,6 +47,7 @@ class Status(enum.IntEnum):
     IMPRECISE = 6       #: within the floor, but the floor exceeds FLOOR_LIMIT of F or Q
     NO_EQUILIBRIUM = 7  #: not a state's verdict: the existence test proves the scene has none
     FAILED = 8          #: not a state's verdict: the method stopped without a state to judge
+    INCOMPLETE = 9      #: a closed contact touches a particle left out of the solve (packings: a rattler)
 
 
 def failure_status(error: Exception) -> Status:
@@ -71,7 +72,12 @@ class Verdict:
     it was not needed). ``worst``: the particle (0-based) with the largest
     scaled residual, or for CONTACT_OPEN the open contact (0 = cold wall).
     ``force_scale`` (N), ``heat_scale`` (W): the state's own scales.
-    ``contacts``: the contact state computed (``chain.contact_state``).
+    ``contacts``: the contact state computed (a chain: ``chain.contact_state``'s
+    dict; a packing: its ``network.Evaluation`` from a fresh search).
+    ``detail``: the model's own words for the failing item, used by
+    ``reason`` in place of the chain's numbering: for CONTACT_OPEN and
+    INCOMPLETE the whole account (a packing's broken load path), otherwise
+    the name of ``worst`` (a packing's "sphere 12", 0-based); empty for chains.
     """
 
     status: Status | np.ndarray
@@ -84,6 +90,7 @@ class Verdict:
     tol: float
     contacts: dict | None
     overlap: float | np.ndarray  # the smallest overlap (m)
+    detail: str = ""
 
     @property
     def ok(self):
@@ -102,7 +109,7 @@ class Verdict:
         return Verdict(status=Status(int(self.status[i])), residual=float(self.residual[i]),
                        spread=float(self.spread[i]), floor=float(self.floor[i]), worst=int(self.worst[i]),
                        force_scale=float(self.force_scale[i]), heat_scale=float(pick(self.heat_scale)),
-                       tol=self.tol, contacts=c, overlap=float(self.overlap[i]))
+                       tol=self.tol, contacts=c, overlap=float(self.overlap[i]), detail=self.detail)
 
     @property
     def reason(self) -> str:
@@ -117,6 +124,10 @@ class Verdict:
             return ""
         if s == Status.NOT_FINITE:
             return "the solver returned NaN or inf" if self.contacts is None else "the residual is not finite"
+        if s in (Status.CONTACT_OPEN, Status.INCOMPLETE) and self.detail:
+            return self.detail
+        if s == Status.INCOMPLETE:
+            return "a closed contact touches a particle that was not solved"
         if s == Status.CONTACT_OPEN:
             n = len(self.contacts["gamma"]) - 1 if self.contacts is not None else 0
             return (f"contact {contact_name(self.worst, n)} is open (overlap {self.overlap:.3g} m): "
@@ -127,7 +138,7 @@ class Verdict:
         if s == Status.IMPRECISE:
             return (f"{what} {worst:.3g} {own} is at the double-precision floor {self.floor:.3g} of this "
                     f"state, above the limit {FLOOR_LIMIT:g}: double precision does not resolve this scene")
-        return f"{what} {worst:.3g} {own} above tolerance {tol:.3g} (particle {self.worst + 1})"
+        return f"{what} {worst:.3g} {own} above tolerance {tol:.3g} ({self.detail or f'particle {self.worst + 1}'})"
 
 
 def contact_name(j: int, n: int) -> str:
@@ -160,40 +171,64 @@ def _pick(cond, a, b):
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")  # a bad state is judged, not warned about
 def check(w, T, P: dict, tol: float) -> Verdict:
-    """Judge the state (w (m), T (K)) of parameters ``P`` at tolerance ``tol`` (relative)."""
+    """Judge the chain state (w (m), T (K)) of parameters ``P`` at tolerance ``tol`` (relative)."""
     w, T = np.asarray(w, dtype=float), np.asarray(T, dtype=float)
     finite = np.isfinite(w).all(0) & np.isfinite(T).all(0)
     if w.ndim == 1 and not finite:
-        nan = math.nan
-        return Verdict(Status.NOT_FINITE, math.inf, nan, nan, 0, nan, nan, tol, None, nan)
+        return not_finite(tol)
     c = chain.contact_state(w, T, P)
     F, Q, gamma = c["F"], c["Q"], c["gamma"]
     rF, rQ = chain.residual(w, T, P, c=c)
     F_s = F.max(0)  # forces are >= 0
     Q_s = heat_scale(c, T, P)
     per = np.maximum(np.abs(rF) / F_s, np.abs(rQ) / Q_s)
-    res = per.max(0)
     spread = np.maximum((F_s - F.min(0)) / F_s, (Q.max(0) - Q.min(0)) / Q_s)
-    g_min = gamma.min(0)
-    finite = finite & np.isfinite(res) & np.isfinite(spread)
     # the law says when a contact carries nothing (Hertz: overlap <= 0; Thornton-Ning: at or below its plastic set)
     is_open = chain.law_of(P).is_open(gamma, c["law_constants"])
+    return judge(per, spread, is_open, finite, tol, lambda: chain.residual_floor(w, T, P, c, F_s=F_s, Q_s=Q_s),
+                 F_s, Q_s, c, gamma.min(0))
+
+
+def not_finite(tol: float, detail: str = "") -> Verdict:
+    """The verdict on a state with NaN or inf in it, before anything is computed from it."""
+    nan = math.nan
+    return Verdict(Status.NOT_FINITE, math.inf, nan, nan, 0, nan, nan, tol, None, nan, detail)
+
+
+def judge(per, spread, is_open, finite, tol: float, floor_of, force_scale, heat_scale, contacts, overlap,
+          complete=True, detail: str = "") -> Verdict:
+    """The verdict from what a model computed at its state: the acceptance rule, written once.
+
+    ``per``: each particle's residual relative to the state's own force and
+    heat scales (axis 0: particles); ``spread``: the scaled spread of
+    quantities that must agree at equilibrium (0 where none must);
+    ``is_open`` (axis 0: contacts): contacts that break the load path;
+    ``finite``: the state was finite; ``floor_of()``: the scaled residual
+    rounding alone leaves at this state, called only where the residual is
+    above ``tol``; ``complete``: False where a closed contact was left out of
+    the solved set (``Status.INCOMPLETE``). ``force_scale`` (N),
+    ``heat_scale`` (W), ``contacts`` and ``overlap`` (m) are recorded;
+    ``detail`` words the failing item (see ``Verdict``). Trailing axes: a batch.
+    """
+    res = per.max(0)
+    finite = finite & np.isfinite(res) & np.isfinite(spread)
     closed = ~is_open.any(0)
     big = np.maximum(res, spread)
-    passed = finite & closed & (big <= tol)
-    above = finite & closed & ~passed
+    passed = finite & closed & complete & (big <= tol)
+    above = finite & closed & complete & ~passed
     floor = math.nan if np.ndim(above) == 0 else np.full(np.shape(above), math.nan)
     if above.any() if np.ndim(above) else above:
-        floor = _pick(above, chain.residual_floor(w, T, P, c, F_s=F_s, Q_s=Q_s), floor)
+        floor = _pick(above, floor_of(), floor)
     at_floor = above & (big <= floor)
     # the first that holds, in this order, names the verdict
     status = _pick(res >= spread, Status.RESIDUAL, Status.SPREAD)
     for cond, name in ((at_floor, Status.IMPRECISE), (at_floor & (big <= FLOOR_LIMIT), Status.AT_FLOOR),
-                       (passed, Status.CONVERGED), (~closed, Status.CONTACT_OPEN), (~finite, Status.NOT_FINITE)):
+                       (passed, Status.CONVERGED), (~closed, Status.CONTACT_OPEN),
+                       (~np.asarray(complete), Status.INCOMPLETE), (~finite, Status.NOT_FINITE)):
         status = _pick(cond, name, status)
     worst = _pick(closed, per.argmax(0), is_open.argmax(0))  # argmax finds a NaN first: the bad particle
     res = _pick(finite, res, math.inf)
     if np.ndim(status) == 0:
-        return Verdict(Status(int(status)), float(res), float(spread), float(floor), int(worst), float(F_s),
-                       float(Q_s), tol, c, float(g_min))
-    return Verdict(status, res, spread, floor, worst, F_s, Q_s, tol, c, g_min)
+        return Verdict(Status(int(status)), float(res), float(spread), float(floor), int(worst),
+                       float(force_scale), float(heat_scale), tol, contacts, float(overlap), detail)
+    return Verdict(status, res, spread, floor, worst, force_scale, heat_scale, tol, contacts, overlap, detail)

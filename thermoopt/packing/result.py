@@ -7,12 +7,12 @@ from typing import Any
 
 import numpy as np
 
-from ..io import JsonOutput
+from ..result import ResultBase
 from . import network as nw
 
 
 @dataclass
-class PackingResult(JsonOutput):
+class PackingResult(ResultBase):
     """An equilibrium of a packing scene (or, with ``on_failure="return"``, the record of a failure).
 
     Totals: ``force`` (N, on the hot wall), ``heat`` (W, hot to cold),
@@ -24,42 +24,17 @@ class PackingResult(JsonOutput):
     centre). Per contact: ``contact_i``, ``contact_j`` (-1 cold wall, -2
     hot wall, -3 side wall), ``overlap`` (m; ghost overlap 2 (R - d) at
     walls), ``contact_radius`` (m), ``contact_force`` (N), ``contact_heat``
-    (W, from i to j). ``stats``: network statistics. Diagnostics:
-    ``method``, ``model`` ('network' or 'chains'), ``iterations``,
-    ``residual`` (the verifier's relative per-sphere residual), ``wall_time``
-    (s), ``warnings``, ``message``, ``min_eigenvalue`` (lowest relative
-    stiffness eigenvalue at frozen T, None if not checked).
+    (W, from i to j). ``stats``: network statistics. Diagnostics as
+    ``thermoopt.result.ResultBase`` (the ``status`` a name of the same
+    ``verify.Status`` as a chain's), ``model`` 'network' or 'chains', ``state``
+    (x, T); ``min_eigenvalue``: lowest relative stiffness eigenvalue at
+    frozen T, None if not checked.
     """
 
-    scene: Any
-    converged: bool
-    method: str
-    model: str
-    iterations: int
-    residual: float
-    wall_time: float
-    warnings: list
-    message: str = ""
-    quantities: dict = field(default_factory=dict, repr=False)
-    state: tuple | None = field(default=None, repr=False)  # (x, T): the verified state
-    error: Exception | None = field(default=None, repr=False)
+    failed_model = "network"
+
     min_eigenvalue: float | None = None
     path: Any = field(default=None, repr=False)
-
-    def __getattr__(self, name):
-        q = self.__dict__.get("quantities", {})
-        if name in q:
-            return q[name]
-        raise AttributeError(name)
-
-    @classmethod
-    def failure(cls, scene, error, method: str, wall_time: float) -> "PackingResult":
-        info = getattr(error, "info", {})
-        res = info.get("residual")
-        return cls(scene=scene, converged=False, method=method, model="network",
-                   iterations=int(info.get("iterations", 0) or 0),
-                   residual=float(res) if res is not None else math.nan, wall_time=wall_time, warnings=[],
-                   message=str(error), error=error)
 
     # ------------------------------------------------------------ output
     def to_dict(self) -> dict:
@@ -67,8 +42,7 @@ class PackingResult(JsonOutput):
         q = self.quantities
         fl = lambda v: None if v is None or not math.isfinite(v) else float(v)
         out = {
-            "converged": self.converged, "method": self.method, "model": self.model,
-            "iterations": int(self.iterations), "residual": fl(self.residual), "wall_time": float(self.wall_time),
+            **self.diagnostics(),
             "force": q.get("force"), "heat": q.get("heat"), "stress": q.get("stress"), "k_eff": q.get("k_eff"),
             "stress_tensor": np.asarray(q["stress_tensor"]).tolist() if "stress_tensor" in q else None,
             "coordination": q.get("coordination"),
@@ -102,8 +76,7 @@ class PackingResult(JsonOutput):
         q, st = self.quantities, self.quantities["stats"]
         lines = [
             f"{s.title or 'scene'}: {s.describe()}",
-            f"solved by {self.method} ({self.model} model) in {self.iterations} iterations, "
-            f"{self.wall_time * 1e3:.3g} ms, residual {self.residual:.2e}",
+            self.solved_by(),
             f"  force  F        = {q['force']:.6g} N (hot wall)",
             f"  heat   Q        = {q['heat']:.6g} W (hot to cold)",
             f"  stress sigma_zz = {q['stress']:.6g} Pa",

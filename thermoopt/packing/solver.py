@@ -25,7 +25,7 @@ Outline (docs/engine.md, "Packings"):
    modes is changed by mu / lambda, i.e. not at all.
 4. Stability: the lowest eigenvalue of the stiffness at frozen temperatures
    must not be negative beyond rounding (zero modes allowed).
-5. Every answer passes ``verify.verify_packing``.
+5. Every answer passes the one verifier (``verify.verify_packing``, the packing's client of ``thermoopt.verify``).
 """
 from __future__ import annotations
 
@@ -748,7 +748,8 @@ def solve_packing(scene, **options):
     """
     from .result import PackingResult, quantities
     from .scene import validate_packing_options
-    from .verify import Status, verify_packing
+    from ..verify import Status
+    from .verify import verify_packing
 
     t0 = time.perf_counter()
     guess = options.pop("guess", None)
@@ -763,8 +764,9 @@ def solve_packing(scene, **options):
         verdict = verify_packing(model, answer.x, answer.T, answer.active, opts["tol"],
                                  grazing_overlap(model, opts["tol"]))
         if not verdict.ok:
-            info = dict(method=answer.method, residual=verdict.residual, iterations=answer.iterations)
-            if verdict.status is Status.CONTACT_LOST:
+            info = dict(method=answer.method, residual=verdict.residual, iterations=answer.iterations,
+                        status=verdict.status.name)
+            if verdict.status == Status.CONTACT_OPEN:
                 raise ContactLost(f"{answer.method}: {verdict.reason}", **info)
             raise ConvergenceError(f"{answer.method} returned a state that fails verification: {verdict.reason}",
                                    reason=verdict.reason, **info)
@@ -773,13 +775,14 @@ def solve_packing(scene, **options):
         if opts["on_failure"] == "return":
             return PackingResult.failure(scene, exc, opts["method"], time.perf_counter() - t0)
         raise
-    q = quantities(model, verdict.evaluation, answer.active)
+    q = quantities(model, verdict.contacts, answer.active)
     warnings = list(answer.notes) + ([verdict.reason] if verdict.reason else [])
     warnings += packing_warnings(model, q, answer, opts["validity"])
     return PackingResult(scene=scene, converged=True, method=answer.method, model=answer.model_kind,
                          iterations=answer.iterations, residual=verdict.residual,
                          wall_time=time.perf_counter() - t0, warnings=warnings, quantities=q,
-                         state=(answer.x, answer.T), min_eigenvalue=answer.min_eigenvalue)
+                         state=(answer.x, answer.T), min_eigenvalue=answer.min_eigenvalue,
+                         status=verdict.status.name)
 
 
 def _guess_state(guess, scene):
