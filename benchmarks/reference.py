@@ -3,7 +3,8 @@
 This module is the yardstick the benchmarks measure errors against, so it is
 written from MODEL.md alone: it reads only scene data (radii, material
 constants, loads) and imports nothing of ``thermoopt.chain``,
-``thermoopt.reduced`` or ``thermoopt.laws``. It uses the two-unknown shooting
+``thermoopt.reduced`` or ``thermoopt.laws``; of thermoopt it takes only the
+declaration of the load fields, ``thermoopt.loads.WallLoad`` (no physics). It uses the two-unknown shooting
 formulation: in a chain every contact carries the same force F (N) and heat
 flow Q (W); given (F, Q) the temperatures follow by marching the heat flow
 from the cold wall, the overlaps from the force, and two end conditions at
@@ -37,17 +38,19 @@ from dataclasses import dataclass
 import mpmath
 import numpy as np
 
+from thermoopt.loads import LOAD_FIELDS, WallLoad
+
 
 class ReferenceError(RuntimeError):
     """The reference computation itself failed (never silently returns a bad answer)."""
 
 
 @dataclass(frozen=True)
-class ChainData:
+class ChainData(WallLoad):
     """The scene data the reference needs: per-particle arrays (cold wall first) and loads.
 
-    radius (m, at t_ref), E (Pa), nu, k (W/(m K)), alpha (1/K); strain; t_cold,
-    t_hot, t_ref (K); h_cold, h_hot (W/(m^2 K), inf for a perfect wall).
+    radius (m, at t_ref), E (Pa), nu, k (W/(m K)), alpha (1/K); the loads are
+    ``WallLoad``'s fields (keywords).
     """
 
     radius: np.ndarray
@@ -55,21 +58,13 @@ class ChainData:
     nu: np.ndarray
     k: np.ndarray
     alpha: np.ndarray
-    strain: float
-    t_cold: float
-    t_hot: float
-    t_ref: float
-    h_cold: float
-    h_hot: float
 
     @classmethod
     def from_scene(cls, scene) -> "ChainData":
         """Copy the data fields of a ``thermoopt.Scene`` (nothing of its solver machinery)."""
         arr = lambda v: np.array(v, dtype=float)
         return cls(radius=arr(scene.radius), E=arr(scene.E), nu=arr(scene.nu), k=arr(scene.k),
-                   alpha=arr(scene.alpha), strain=float(scene.strain), t_cold=float(scene.t_cold),
-                   t_hot=float(scene.t_hot), t_ref=float(scene.t_ref), h_cold=float(scene.h_cold),
-                   h_hot=float(scene.h_hot))
+                   alpha=arr(scene.alpha), **scene.load_fields())
 
     @property
     def n(self) -> int:
@@ -93,7 +88,7 @@ class _Batch:
         row = lambda name: np.array([getattr(d, name) for d in datas], dtype=float)
         self.n = n
         self.Rref, E, nu, k, self.alpha = col("radius"), col("E"), col("nu"), col("k"), col("alpha")
-        for name in ("strain", "t_cold", "t_hot", "t_ref", "h_cold", "h_hot"):
+        for name in LOAD_FIELDS:
             setattr(self, name, row(name))
         ghost = E / (2 * (1 - nu**2))
         c = (1 - nu**2) / E

@@ -21,6 +21,7 @@ import numpy as np
 from . import contacts as contact_laws, properties, registry
 from .errors import InvalidCombination, InvalidScene
 from .hints import nearest
+from .loads import WallLoad
 from .materials import LIBRARY, Material, RANGES, lookup, temperature_dependent
 from .packing.keys import PACKING_KEYS
 
@@ -210,6 +211,24 @@ def _material(value: Any, where: str, tables_ok: bool = False) -> Material:
     raise InvalidScene(f"{where} = {_show(value)} is not a material; allowed: {_LIBRARY_HINT}{extra}", key=where)
 
 
+def materials_of(table: Mapping, name: str, many: str, one: str, tables_ok: bool = False) -> list[Material]:
+    """The materials of a [chain] or [packing] table (``name``): its ``material`` or its ``materials`` list.
+
+    ``many`` and ``one`` say what ``materials`` and ``material`` allow (the
+    error messages); ``tables_ok`` as for ``_material``. Raises InvalidScene.
+    """
+    if "material" in table and "materials" in table:
+        raise InvalidScene(f"give {name}.material or {name}.materials, not both", key=f"{name}.materials")
+    if "materials" in table:
+        spec = table["materials"]
+        if not isinstance(spec, (list, tuple)) or not spec:
+            raise InvalidScene(f"{name}.materials = {_show(spec)}; allowed: {many}", key=f"{name}.materials")
+        return [_material(m, f"{name}.materials[{i}]", tables_ok) for i, m in enumerate(spec)]
+    if "material" in table:
+        return [_material(table["material"], f"{name}.material", tables_ok)]
+    raise InvalidScene(f"missing required key {name}.material (or {name}.materials): {one}", key=f"{name}.material")
+
+
 def _check_keys(table: Mapping, name: str, extra: Mapping | None = None) -> None:
     allowed = {**SCHEMA[name], **(extra or {})}
     for key in table:
@@ -223,41 +242,42 @@ def _blocked(self, *args, **kwargs):
                     "for a changed, re-validated copy")
 
 
-class FrozenDict(dict):
+class _ReadOnly:
+    """How both read-only containers copy: ``copy.copy`` is the object itself (it cannot change),
+    ``copy.deepcopy`` plain, mutable dicts and lists (a copy is yours to change), and a pickle
+    rebuilds the read-only container from a shallow plain copy (``_plain``: dict or list)."""
+
+    __slots__ = ()
+    _plain: type = object
+
+    def __reduce__(self):
+        return (type(self), (self._plain(self),))
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return _thaw(self)
+
+
+class FrozenDict(_ReadOnly, dict):
     """A read-only dict: the tables of a validated Scene.
 
-    Reading works as for any dict; changing raises TypeError. ``copy.deepcopy``
-    gives plain, mutable dicts and lists (a copy is yours to change).
+    Reading works as for any dict; changing raises TypeError. Copies as ``_ReadOnly``.
     """
 
     __slots__ = ()
+    _plain = dict
     __setitem__ = __delitem__ = __ior__ = clear = pop = popitem = setdefault = update = _blocked
 
-    def __reduce__(self):
-        return (FrozenDict, (dict(self),))
 
-    def __copy__(self):
-        return self
-
-    def __deepcopy__(self, memo):
-        return _thaw(self)
-
-
-class FrozenList(list):
+class FrozenList(_ReadOnly, list):
     """A read-only list (see FrozenDict)."""
 
     __slots__ = ()
+    _plain = list
     __setitem__ = __delitem__ = __iadd__ = __imul__ = _blocked
     append = extend = insert = pop = remove = clear = sort = reverse = _blocked
-
-    def __reduce__(self):
-        return (FrozenList, (list(self),))
-
-    def __copy__(self):
-        return self
-
-    def __deepcopy__(self, memo):
-        return _thaw(self)
 
 
 def frozen_array(a: np.ndarray) -> np.ndarray:
@@ -299,13 +319,12 @@ def _thaw(obj: Any) -> Any:
 
 
 @dataclass(frozen=True, eq=False)
-class Scene:
+class Scene(WallLoad):
     """A validated chain between two walls, and how to solve it; frozen after validation.
 
     Arrays are per particle, cold wall first, read-only: ``radius`` (m, at
     ``t_ref``), ``E`` (Pa), ``nu``, ``k`` (W/(m K)), ``alpha`` (1/K). Loads:
-    ``strain``, temperatures ``t_cold``, ``t_hot``, ``t_ref`` (K) and the wall
-    coefficients ``h_cold``, ``h_hot`` (W/(m^2 K), ``inf`` for a perfect wall).
+    the fields of ``loads.WallLoad`` (strain, t_cold, t_hot, t_ref, h_cold, h_hot).
     ``contact``: the contact law's name ([model] contact, default ``hertz``);
     ``p_y`` (Pa): each particle's limiting contact pressure (NaN where its
     material has none); ``load_path``: the [load] path entries, each a
@@ -324,12 +343,6 @@ class Scene:
     k: np.ndarray
     alpha: np.ndarray
     material_names: tuple[str, ...]
-    strain: float
-    t_cold: float
-    t_hot: float
-    t_ref: float
-    h_cold: float
-    h_hot: float
     p_y: np.ndarray = field(repr=False)
     load_path: tuple = field(repr=False)
     solve_options: Mapping = field(repr=False)
@@ -435,20 +448,9 @@ class Scene:
                     integer=True)
         radius = _radii(chain["radius"], n)
 
-        if "material" in chain and "materials" in chain:
-            raise InvalidScene("give chain.material or chain.materials, not both", key="chain.materials")
-        if "materials" in chain:
-            spec = chain["materials"]
-            if not isinstance(spec, (list, tuple)) or not spec:
-                raise InvalidScene(f"chain.materials = {_show(spec)}; allowed: a non-empty list of library names "
-                                   "or inline tables, repeated to length n", key="chain.materials")
-            mats = [_material(m, f"chain.materials[{i}]", True) for i, m in enumerate(spec)]
-            idx = np.arange(n) % len(mats)
-        elif "material" in chain:
-            mats, idx = [_material(chain["material"], "chain.material", True)], np.zeros(n, dtype=int)
-        else:
-            raise InvalidScene(f"missing required key chain.material (or chain.materials): {_LIBRARY_HINT}",
-                               key="chain.material")
+        mats = materials_of(chain, "chain", "a non-empty list of library names or inline tables, repeated to "
+                            "length n", _LIBRARY_HINT, tables_ok=True)
+        idx = np.arange(n) % len(mats)  # chain.materials repeats along the chain
         props = _choice(data.get("model", {}).get("properties", "constant"), "model.properties",
                         PROPERTIES)
         if props == "temperature":
@@ -515,11 +517,6 @@ class Scene:
         return scene
 
     # ------------------------------------------------------------ derived
-    @property
-    def dT(self) -> float:
-        """t_hot - t_cold (K)."""
-        return self.t_hot - self.t_cold
-
     @property
     def L0(self) -> float:
         """Reference gap between the walls, sum of diameters (m)."""

@@ -16,6 +16,7 @@ module only adds geometry and assembly.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -24,6 +25,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from .. import contacts, laws
+from ..loads import WallLoad
 from .geometry import Packing
 
 COLD, HOT, SIDE = -1, -2, -3  # contact codes of INTERFACE.md (contacts.j)
@@ -36,51 +38,42 @@ WALL_KINDS = tuple(_WALLS)
 _REL_STEP = 1e-5
 
 
-@dataclass
-class Model:
-    """The numbers of one packing under one load: per-sphere constants, box, walls and scales.
+@dataclass(frozen=True, eq=False)
+class Model(WallLoad):
+    """The numbers of one packing under one load, frozen: per-sphere constants, box, walls and scales.
 
-    ``R_ref``, ``alpha``, ``E``, ``nu``, ``k``: (N,) per sphere. ``H``: the
-    wall gap (1 - strain) H0 (m). ``F_s`` (N), ``Q_s`` (W), ``ell`` (m),
-    ``T_s`` (K): the scales of the residual and the unknowns.
+    The load: the fields of ``loads.WallLoad`` (keywords). ``R_ref``,
+    ``alpha``, ``E``, ``nu``, ``k``: (N,) per sphere. ``H``: the wall gap
+    (1 - strain) H0 (m). ``F_s`` (N), ``Q_s`` (W), ``ell`` (m), ``T_s`` (K):
+    the scales of the residual and the unknowns (``scales`` sets them).
     """
 
     packing: Packing
     law: contacts.ContactLaw
-    strain: float
-    t_cold: float
-    t_hot: float
-    t_ref: float
-    h_cold: float
-    h_hot: float
     F_s: float = 1.0
     Q_s: float = 1.0
     ell: float = 1.0
     T_s: float = 1.0
-    _cache: dict = field(default_factory=dict, repr=False)
+    _cache: dict = field(default_factory=dict, repr=False)  # contents only: memoised per-pair constants
 
     def __post_init__(self):
         p = self.packing
-        self.R_ref = p.radii
-        for name in ("alpha", "E", "nu", "k"):
-            setattr(self, name, p.per_particle(name))
-        self.E_g = laws.ghost_modulus(self.E, self.nu)
-        self.H = (1 - self.strain) * p.H0
-        self.axes = (0, 2) if p.dim == 2 else (0, 1, 2)
-        self.periodic_axes = () if not p.periodic else ((0,) if p.dim == 2 else (0, 1))
-        self.box = np.array([p.Lx, p.Ly, self.H])
+        derived = {"R_ref": p.radii, **{name: p.per_particle(name) for name in ("alpha", "E", "nu", "k")}}
+        derived["E_g"] = laws.ghost_modulus(derived["E"], derived["nu"])
+        derived["H"] = (1 - self.strain) * p.H0
+        derived["axes"] = (0, 2) if p.dim == 2 else (0, 1, 2)
+        derived["periodic_axes"] = () if not p.periodic else ((0,) if p.dim == 2 else (0, 1))
+        derived["box"] = np.array([p.Lx, p.Ly, derived["H"]])
         walls = ["cold", "hot"]
         if not p.periodic:
             walls += ["xlo", "xhi"] + (["ylo", "yhi"] if p.dim == 3 else [])
-        self.walls = tuple(walls)
+        derived["walls"] = tuple(walls)
+        for name, value in derived.items():  # derived once from the frozen fields
+            object.__setattr__(self, name, value)
 
     @property
     def n(self) -> int:
         return self.packing.n
-
-    @property
-    def dT(self) -> float:
-        return self.t_hot - self.t_cold
 
     def radii(self, T):
         """R_i (m) at temperatures T, eq. (8)."""
@@ -94,23 +87,21 @@ class Model:
 
 
 def scales(model: Model) -> Model:
-    """Set the scales: ell the affine overlap, F_s its wall force, Q_s the heat one column carries."""
+    """The model with its scales: ell the affine overlap, F_s its wall force, Q_s the heat one column carries."""
     p = model.packing
     Rm = float(np.mean(p.radii))
     theta = 0.5 * (model.t_cold + model.t_hot) - model.t_ref
     eps_s = max(model.strain + float(np.mean(model.alpha)) * theta, model.strain)
     gamma_s = 2 * Rm * eps_s
     Eg = float(np.mean(model.E_g))
-    model.F_s = float(laws.hertz_force(Eg, Rm / 2, gamma_s))
+    F_s = float(laws.hertz_force(Eg, Rm / 2, gamma_s))
     k = float(np.mean(model.k))
     a = math.sqrt(gamma_s * Rm / 2)
     layers = max(p.H0 / (2 * Rm), 1.0)
     walls = [float(laws.wall_conductance(a, k, h)) for h in (model.h_cold, model.h_hot) if h > 0]
     resist = (layers - 1) / float(laws.pair_conductance(a, k)) + sum(1 / g for g in walls)
-    model.T_s = max(abs(model.dT), 1.0)
-    model.Q_s = model.T_s / resist
-    model.ell = Rm * eps_s
-    return model
+    T_s = max(abs(model.dT), 1.0)
+    return dataclasses.replace(model, F_s=F_s, Q_s=T_s / resist, ell=Rm * eps_s, T_s=T_s)
 
 
 # ----------------------------------------------------------------- contact sets

@@ -18,6 +18,7 @@ import numpy as np
 from .. import contacts as contact_laws
 from .. import scene as chain_scene
 from ..errors import InvalidScene
+from ..loads import WallLoad
 from ..materials import Material
 from .geometry import SIDES, Packing
 from .keys import LATTICES, LATTICES_2D, PACKING_KEYS
@@ -31,24 +32,18 @@ _LIMIT_CELLS = 100_000
 
 
 @dataclass(frozen=True, eq=False)
-class PackingScene:
+class PackingScene(WallLoad):
     """A validated packing between two walls, its load and how to solve it; frozen.
 
-    ``packing``: the geometry at t_ref (``thermoopt.packing.Packing``);
-    ``strain`` compresses its H0; ``t_cold``, ``t_hot``, ``t_ref`` (K);
-    ``h_cold``, ``h_hot`` (W/(m^2 K), inf for a perfect wall); ``contact``:
+    ``packing``: the geometry at t_ref (``thermoopt.packing.Packing``); the
+    load: the fields of ``loads.WallLoad``, whose ``strain`` compresses the
+    packing's H0; ``contact``:
     the contact law's name. ``spec``: the validated ``[packing]`` keys (for
     the chain reduction of ``auto``); ``data``: the tables as given.
     """
 
     title: str
     packing: Packing
-    strain: float
-    t_cold: float
-    t_hot: float
-    t_ref: float
-    h_cold: float
-    h_hot: float
     solve_options: Mapping = field(repr=False)
     spec: Mapping = field(repr=False)
     data: Mapping = field(repr=False)
@@ -63,11 +58,6 @@ class PackingScene:
     def n(self) -> int:
         """Number of spheres."""
         return self.packing.n
-
-    @property
-    def dT(self) -> float:
-        """t_hot - t_cold (K)."""
-        return self.t_hot - self.t_cold
 
     @property
     def H(self) -> float:
@@ -210,18 +200,8 @@ def _load(load: Mapping) -> dict:
 
 
 def _materials(pk: Mapping) -> list[Material]:
-    if "material" in pk and "materials" in pk:
-        raise InvalidScene("give packing.material or packing.materials, not both", key="packing.materials")
-    if "materials" in pk:
-        spec = pk["materials"]
-        if not isinstance(spec, (list, tuple)) or not spec:
-            raise InvalidScene(f"packing.materials = {chain_scene._show(spec)}; allowed: "
-                               f"{PACKING_KEYS['materials']}", key="packing.materials")
-        return [chain_scene._material(m, f"packing.materials[{i}]") for i, m in enumerate(spec)]
-    if "material" in pk:
-        return [chain_scene._material(pk["material"], "packing.material")]
-    raise InvalidScene(f"missing required key packing.material (or packing.materials): {PACKING_KEYS['material']}",
-                       key="packing.material")
+    # packings take no [T, value] tables: a table is refused rather than ignored
+    return chain_scene.materials_of(pk, "packing", PACKING_KEYS["materials"], PACKING_KEYS["material"])
 
 
 def _packing(pk: Mapping, source: str | None) -> tuple[Packing, dict]:

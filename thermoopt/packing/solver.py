@@ -77,8 +77,7 @@ class Answer:
 def build_model(scene, t_hot: float | None = None, strain: float | None = None) -> nw.Model:
     """The network model of a packing scene (optionally at another t_hot or strain, for continuation)."""
     return nw.scales(nw.Model(scene.packing, contacts.get(scene.contact),
-                              scene.strain if strain is None else strain, scene.t_cold,
-                              scene.t_hot if t_hot is None else t_hot, scene.t_ref, scene.h_cold, scene.h_hot))
+                              **scene.load_fields(strain=strain, t_hot=t_hot)))
 
 
 def start_state(model: nw.Model) -> tuple[np.ndarray, np.ndarray]:

@@ -186,6 +186,25 @@ class Solver:
             raise type(exc)(f"study {self.name}, CMA at {_where(changes)}: {exc}", **exc.info) from None
 
 
+def solve_grid(name: str, scene: Scene, keys: tuple[str, str], quick: bool, keep: Mapping[str, int],
+               quiet: bool) -> tuple[list, list, dict, Solver]:
+    """The PMA and the CMA at every point of a study's two-axis grid ``keys`` = (inner, outer).
+
+    Points are visited along the inner axis, back and forth, one outer value
+    after another (``serpentine``), each warm-starting the next. Returns
+    (inner values, outer values, {(inner, outer): (pma, cma)}, the Solver:
+    its ``points`` and ``validity_note``).
+    """
+    axes = grid(name, scene, keys, quick, keep)
+    inner, outer = axes[keys[0]], axes[keys[1]]
+    out = {}
+    with Solver(name, scene, len(inner) * len(outer), quiet) as s:
+        for o, i in serpentine(outer, inner):
+            ch = {keys[0]: i, keys[1]: o}
+            out[(i, o)] = (s.pma(ch), s.cma(ch))
+    return inner, outer, out, s
+
+
 def serpentine(outer: Iterable, inner: Sequence) -> list[tuple]:
     """(o, i) pairs with the inner axis reversed on every other row, so neighbours follow each other."""
     pairs = []

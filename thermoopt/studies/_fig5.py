@@ -61,11 +61,8 @@ def _crossing(h, f, level):
 def _plot(study: Study):
     scene = study.scene
     eps_all, h_all = study.column("strain"), study.column("h_wall")
-    with st.style():
-        fig, (ax, ax2) = st.figure(2, width=11.0, height=4.4)
-        for eps in np.unique(eps_all):
-            sel = eps_all == eps
-            c = st.strain_colour(eps)
+    with st.side_by_side() as (fig, ax, ax2):
+        for eps, sel, c in st.groups(eps_all, st.strain_colour):
             h = h_all[sel]
             perfect, cma = study.column("heat_perfect")[sel][0], study.column("heat_cma")[sel][0]
             ax.plot(h, study.column("heat_pma")[sel], color=c, label=f"PMA, ε = {st.pct(eps)}", **st.pma(len(h)))

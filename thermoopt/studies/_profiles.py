@@ -11,7 +11,7 @@ import numpy as np
 
 from ..scene import Scene
 from . import _style as st
-from ._base import Solver, Study, grid, load_scene, serpentine
+from ._base import Solver, Study, grid, load_scene, solve_grid
 
 
 # ------------------------------------------------------------------ fig 6
@@ -50,11 +50,8 @@ def _linear(n: int) -> np.ndarray:
 def _plot6(study: Study):
     scene = study.scene
     mats, m = study.column("material"), study.column("particle")
-    with st.style():
-        fig, (ax, ax2) = st.figure(2, width=11.0, height=4.4)
-        for name in dict.fromkeys(mats):
-            sel = mats == name
-            c = st.material_colour(name)
+    with st.side_by_side() as (fig, ax, ax2):
+        for name, sel, c in st.groups(mats, st.material_colour):
             lin = _linear(int(sel.sum()))
             for a, off in ((ax, 0.0), (ax2, lin)):
                 a.plot(m[sel], study.column("u_nd_pma")[sel] - off, color=c, label=f"{name}, PMA", **st.PMA)
@@ -83,15 +80,10 @@ def fig7(scene: Scene | str | None = None, quick: bool = False, quiet: bool = Fa
     u_nd_cma.
     """
     scene = load_scene("fig7", scene)
-    axes = grid("fig7", scene, ("load.strain", "load.h_wall"), quick, {"load.strain": 2, "load.h_wall": 2})
-    strains, hs = axes["load.strain"], axes["load.h_wall"]
-    res = {}
-    with Solver("fig7", scene, len(strains) * len(hs), quiet) as s:
-        for h, eps in serpentine(hs, strains):
-            ch = {"load.strain": eps, "load.h_wall": h}
-            res[(h, eps)] = (s.pma(ch), s.cma(ch))
+    strains, hs, res, s = solve_grid("fig7", scene, ("load.strain", "load.h_wall"), quick,
+                                     {"load.strain": 2, "load.h_wall": 2}, quiet)
     rows = [(float(h), float(eps), i + 1, float(c.X[i]), float(p.u_nd[i]), float(c.u_nd[i]))
-            for h in hs for eps in strains for p, c in [res[(h, eps)]] for i in range(scene.n)]
+            for h in hs for eps in strains for p, c in [res[(eps, h)]] for i in range(scene.n)]
     study = Study("fig7", ["h_wall", "strain", "particle", "X", "u_nd_pma", "u_nd_cma"], rows, None, scene,
                   points=s.points)
     study.figure = _plot7(study)
@@ -141,17 +133,9 @@ def fig8(scene: Scene | str | None = None, quick: bool = False, quiet: bool = Fa
     the largest |u_PMA - u_CMA|).
     """
     scene = load_scene("fig8", scene)
-    axes = grid("fig8", scene, ("load.strain", "load.t_hot"), quick, {"load.strain": 3, "load.t_hot": 3})
-    strains, hots = axes["load.strain"], axes["load.t_hot"]
-    res = {}
-    with Solver("fig8", scene, len(strains) * len(hots), quiet) as s:
-        for t_hot, eps in serpentine(hots, strains):
-            ch = {"load.strain": eps, "load.t_hot": t_hot}
-            p, c = s.pma(ch), s.cma(ch)
-            d = np.abs(p.u_nd - c.u_nd)
-            j = int(np.argmax(d))
-            res[(eps, t_hot)] = (float(d[j]), j + 1, float(np.max(np.abs(p.u - c.u))))
-    rows = [(float(e), float(t - scene.t_cold), *res[(e, t)]) for e in strains for t in hots]
+    strains, hots, res, s = solve_grid("fig8", scene, ("load.strain", "load.t_hot"), quick,
+                                       {"load.strain": 3, "load.t_hot": 3}, quiet)
+    rows = [(float(e), float(t - scene.t_cold), *_largest_difference(*res[(e, t)])) for e in strains for t in hots]
     study = Study("fig8", ["strain", "dT", "max_diff_u_nd", "particle", "max_diff_u"], rows, None, scene,
                   points=s.points)
     study.figure = _plot8(study)
@@ -163,13 +147,19 @@ def fig8(scene: Scene | str | None = None, quick: bool = False, quiet: bool = Fa
     return study
 
 
+def _largest_difference(p, c) -> tuple[float, int, float]:
+    """(max |u_nd PMA - u_nd CMA|, the particle (1-based) where it is, max |u PMA - u CMA| (m))."""
+    d = np.abs(p.u_nd - c.u_nd)
+    j = int(np.argmax(d))
+    return float(d[j]), j + 1, float(np.max(np.abs(p.u - c.u)))
+
+
 def _plot8(study: Study):
     scene = study.scene
     eps, dT, d = study.column("strain"), study.column("dT"), study.column("max_diff_u_nd")
     strains, dTs = np.unique(eps), np.unique(dT)
     D = d.reshape(len(strains), len(dTs))
-    with st.style():
-        fig, (ax, ax2) = st.figure(2, width=11.0, height=4.4)
+    with st.side_by_side() as (fig, ax, ax2):
         for j, t in enumerate(dTs):
             if t in st.dT_levels(dTs):
                 ax.plot(strains * 100, D[:, j], color=st.dT_colour(t), label=f"ΔT = {t:g} K",

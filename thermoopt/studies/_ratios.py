@@ -7,19 +7,13 @@ from matplotlib.colors import Normalize, TwoSlopeNorm
 from ..cma import C_SIGMA
 from ..scene import Scene
 from . import _style as st
-from ._base import Solver, Study, grid, load_scene, serpentine
+from ._base import Study, load_scene, solve_grid
 
-KEYS = ("load.strain", "load.t_hot")
+KEYS = ("load.strain", "load.t_hot")  # along strain, back and forth, one dT after another
 
 
 def _grid_rows(name: str, scene: Scene, quick: bool, quiet: bool):
-    axes = grid(name, scene, KEYS, quick, {"load.strain": 4, "load.t_hot": 3})
-    strains, hots = axes["load.strain"], axes["load.t_hot"]
-    out = {}
-    with Solver(name, scene, len(strains) * len(hots), quiet) as s:
-        for t_hot, eps in serpentine(hots, strains):  # along strain, back and forth, one dT after another
-            ch = {"load.strain": eps, "load.t_hot": t_hot}
-            out[(eps, t_hot)] = (s.pma(ch), s.cma(ch))
+    strains, hots, out, s = solve_grid(name, scene, KEYS, quick, {"load.strain": 4, "load.t_hot": 3}, quiet)
     return strains, hots, out, s.points, s.validity_note()
 
 
@@ -72,8 +66,7 @@ def _plot(study: Study, col: str, label: str, heading: str, const_at_zero: float
     eps, dT, r = study.column("strain"), study.column("dT"), study.column(col)
     strains, dTs = np.unique(eps), np.unique(dT)
     R = r.reshape(len(strains), len(dTs))  # rows are strain-major
-    with st.style():
-        fig, (ax, ax2) = st.figure(2, width=11.0, height=4.4)
+    with st.side_by_side() as (fig, ax, ax2):
         for j, d in enumerate(dTs):
             if d in st.dT_levels(dTs):
                 ax.plot(strains * 100, R[:, j], color=st.dT_colour(d), label=f"ΔT = {d:g} K",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from contextlib import contextmanager
+from typing import Any, Iterator
 
 import matplotlib
 import numpy as np
@@ -62,6 +63,22 @@ def style():
     """Apply the studies' rc settings while a figure is drawn."""
     with matplotlib.rc_context(RC):
         yield
+
+
+@contextmanager
+def side_by_side():
+    """The studies' pair of panels (11 x 4.4 in) in their style, for the time the figure is drawn:
+    yields (fig, left axes, right axes)."""
+    with style():
+        fig, (ax, ax2) = figure(2, width=11.0, height=4.4)
+        yield fig, ax, ax2
+
+
+def groups(values: np.ndarray, colour) -> Iterator[tuple[Any, np.ndarray, str]]:
+    """(value, the rows holding it, ``colour(value)``) for each distinct value of a table column, in order
+    of first appearance: one curve per material or strain."""
+    for v in dict.fromkeys(values):
+        yield v, values == v, colour(v)
 
 
 def figure(ncols: int = 1, width: float | None = None, height: float = 4.2) -> tuple[Figure, list]:
