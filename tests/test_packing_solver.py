@@ -280,3 +280,13 @@ def test_a_failed_packing_result_carries_the_verifier_status():
     r = thermoopt.solve(s, on_failure="return")
     assert not r.converged and r.status == "NO_EQUILIBRIUM"  # proven loose: no state to judge
     assert r.to_dict()["status"] == r.status
+
+
+def test_a_packing_lists_its_contacts_with_the_core_wall_codes():
+    from thermoopt.model import COLD_WALL, HOT_WALL, SIDE_WALL
+
+    r = thermoopt.solve(scene({"lattice": "hex", "cells": [3, 3], "radius": 1e-3, "material": "Al",
+                               "sides": "walls"}, {**LOAD, "strain": 0.004}))
+    j = np.asarray(r.contact_j)
+    assert {COLD_WALL, HOT_WALL, SIDE_WALL} == set(j[j < 0].tolist())
+    assert np.all(np.asarray(r.contact_i) >= 0) and len(j) == len(r.contact_force)

@@ -26,12 +26,12 @@ from scipy.spatial import cKDTree
 
 from .. import contacts, laws
 from ..loads import WallLoad
+from ..model import COLD_WALL, HOT_WALL, SIDE_WALL
 from .geometry import Packing
 
-COLD, HOT, SIDE = -1, -2, -3  # contact codes of INTERFACE.md (contacts.j)
-# wall kinds: (axis, sign of the inward normal, code)
-_WALLS = {"cold": (2, +1, COLD), "hot": (2, -1, HOT), "xlo": (0, +1, SIDE), "xhi": (0, -1, SIDE),
-          "ylo": (1, +1, SIDE), "yhi": (1, -1, SIDE)}
+# wall kinds: (axis, sign of the inward normal, the core's edge code for the wall: model.COLD_WALL, ...)
+_WALLS = {"cold": (2, +1, COLD_WALL), "hot": (2, -1, HOT_WALL), "xlo": (0, +1, SIDE_WALL),
+          "xhi": (0, -1, SIDE_WALL), "ylo": (1, +1, SIDE_WALL), "yhi": (1, -1, SIDE_WALL)}
 WALL_KINDS = tuple(_WALLS)
 
 #: Relative step of the central differences for the derivatives a law does not give.
@@ -124,6 +124,14 @@ class ContactSet:
         img = np.round(self.shift / np.where(model.box > 0, model.box, 1)).astype(int)
         pairs = set(zip(self.i.tolist(), self.j.tolist(), *img.T.tolist()))
         return pairs | {("w", int(a), int(b)) for a, b in zip(self.wall_i, self.wall_kind)}
+
+    def edges(self, model: Model, pairs: np.ndarray, walls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The contact graph's edges (i, j) of the pairs and wall contacts selected by the masks ``pairs``
+        (P,) and ``walls`` (W,): pairs first, then walls, a wall as j = its code (``model.COLD_WALL``,
+        ``HOT_WALL``, ``SIDE_WALL``), as a ``ChainModel``'s edges and INTERFACE.md's contacts.j."""
+        codes = np.array([_WALLS[model.walls[k]][2] for k in self.wall_kind], dtype=int)
+        return (np.concatenate([self.i[pairs], self.wall_i[walls]]),
+                np.concatenate([self.j[pairs], codes[walls]]))
 
     def restrict(self, keep: np.ndarray) -> "ContactSet":
         """The contacts among the spheres where ``keep`` (N,) is True."""
@@ -300,7 +308,7 @@ def evaluate(model: Model, cs: ContactSet, x: np.ndarray, T: np.ndarray, derivat
         axis, sign, code = _WALLS[kind]
         d = wall_distance(model, kind, x[s])
         g = 2 * (R[s] - d)
-        if code == SIDE:
+        if code == SIDE_WALL:
             cond = lambda a: 0.0 * a
         else:
             k_s, h = model.k[s], model.wall_h(kind)
@@ -312,7 +320,7 @@ def evaluate(model: Model, cs: ContactSet, x: np.ndarray, T: np.ndarray, derivat
                 wl[key][sel] = out[key]
         w_gamma[sel] = g
         w_normal[sel, axis] = sign
-    conducting = np.array([_WALLS[kd][2] != SIDE for kd in kinds], dtype=bool) if len(wi) else np.zeros(0, bool)
+    conducting = np.array([_WALLS[kd][2] != SIDE_WALL for kd in kinds], dtype=bool) if len(wi) else np.zeros(0, bool)
     w_Q = np.where(conducting, wl["G"] * (T[wi] - w_Tw), 0.0)
     wf = wl["F"][:, None] * w_normal
     for ax in range(3):

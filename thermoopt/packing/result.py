@@ -149,10 +149,10 @@ def quantities(model: nw.Model, ev: nw.Evaluation, active: np.ndarray) -> dict:
     n_contacts = (np.bincount(cs.i[pc], minlength=p.n) + np.bincount(cs.j[pc], minlength=p.n)
                   + np.bincount(cs.wall_i[wc], minlength=p.n))
     Z = float(n_contacts[active].mean()) if active.any() else 0.0
-    codes = np.array([nw._WALLS[k][2] for k in kinds], dtype=int) if len(kinds) else np.zeros(0, int)
     heat_pairs = np.where(solved_pair, ev.Q, 0.0)[pc]  # a rattler's grazing contact: no determined heat
     heat_walls = np.where(active[cs.wall_i], ev.w_Q, 0.0)[wc]
     X = p.centres
+    contact_i, contact_j = cs.edges(model, pc, wc)
     fcv, fmax = _spread(ev.F[pc & solved_pair])
     qcv, qmax = _spread(ev.Q[pc & solved_pair])
     return {
@@ -161,8 +161,7 @@ def quantities(model: nw.Model, ev: nw.Evaluation, active: np.ndarray) -> dict:
         "rattlers": np.flatnonzero(~active),
         "box": {"Lx": p.Lx, "Ly": p.Ly, "H": model.H, "sides": p.sides},
         "x": ev.x, "T": np.where(active, ev.T, np.nan), "R": ev.R, "u": X - ev.x,
-        "contact_i": np.concatenate([cs.i[pc], cs.wall_i[wc]]),
-        "contact_j": np.concatenate([cs.j[pc], codes[wc]]),
+        "contact_i": contact_i, "contact_j": contact_j,
         "overlap": np.concatenate([ev.gamma[pc], ev.w_gamma[wc]]),
         "contact_radius": np.concatenate([ev.a[pc], ev.w_a[wc]]),
         "contact_force": np.concatenate([ev.F[pc], ev.w_F[wc]]),

@@ -33,9 +33,9 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from ..io import atomic_write
+from ..model import COLD_WALL, HOT_WALL, SIDE_WALL
 
 VTK_VERTEX, VTK_LINE = 1, 3
-COLD, HOT, SIDE = -1, -2, -3
 
 
 def write_vtu(path: str | os.PathLike, centres, radii, fields: Mapping[str, Sequence] | None,
@@ -58,7 +58,7 @@ def write_vtu(path: str | os.PathLike, centres, radii, fields: Mapping[str, Sequ
     cj = np.asarray(contacts_j, dtype=np.int64).reshape(-1)
     if ci.shape != cj.shape:
         raise ValueError(f"contacts_i has {ci.size} entries but contacts_j {cj.size}")
-    if len(ci) and (ci.min() < 0 or ci.max() >= n or cj.max() >= n or cj.min() < SIDE):
+    if len(ci) and (ci.min() < 0 or ci.max() >= n or cj.max() >= n or cj.min() < SIDE_WALL):
         raise ValueError(f"contact indices must be particles 0..{n - 1} (j may also be -1, -2, -3: the walls)")
     c = len(ci)
     pfields = {name: _array(v, f"fields[{name!r}]", None, n) for name, v in (fields or {}).items()}
@@ -131,9 +131,9 @@ def write_vtu(path: str | os.PathLike, centres, radii, fields: Mapping[str, Sequ
 def _wall_point(x, r, i, j, box):
     """Where the contact line of sphere i with wall j ends: on the wall plane, or the sphere's surface."""
     p = x[i].copy()
-    if j == COLD:
+    if j == COLD_WALL:
         p[2] = 0.0 if box is not None else p[2] - r[i]
-    elif j == HOT:
+    elif j == HOT_WALL:
         p[2] = float(box[2]) if box is not None else p[2] + r[i]
     else:  # the side wall nearest the sphere
         if box is not None:
