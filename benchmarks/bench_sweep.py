@@ -33,17 +33,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENE = """title = "benchmark: N = 10 SS304, strain x dT"
-[chain]
-n = 10
-radius = 1.0e-3
-material = "SS304"
-[load]
-strain = 0.025
-t_cold = 300.0
-t_hot = 600.0
-t_ref = {t_ref}
-h_wall = 1.0e7
+#: The swept chain: N = 10 SS304 spheres, h_w = 1e7 W/(m^2 K) (the library scene problems/ss304.toml).
+BASE = ROOT / "problems" / "ss304.toml"
+#: The strain x t_hot grid appended to it.
+GRID = """
 [sweep]
 "load.strain" = {{ start = 0.005, stop = 0.1, num = {n1} }}
 "load.t_hot" = {{ start = 300.0, stop = 1300.0, num = {n2} }}
@@ -53,12 +46,13 @@ h_wall = 1.0e7
 def run_sweep(folder: Path, n1: int, n2: int, extra: list[str], t_ref: float = 300.0) -> dict:
     """One CLI sweep in a child process: wall time, CPU time, peak RSS, rows written, rows converged."""
     scene = folder / f"grid_{n1}x{n2}.toml"
-    scene.write_text(SCENE.format(n1=n1, n2=n2, t_ref=t_ref))
+    scene.write_text(BASE.read_text() + GRID.format(n1=n1, n2=n2))
     out = folder / f"grid_{n1}x{n2}.csv"
     for p in (out, Path(str(out) + ".partial"), Path(str(out) + ".sweep.json")):
         if p.exists():
             p.unlink()
-    cmd = [sys.executable, "-m", "thermoopt", "sweep", str(scene), "--out", str(out), "--quiet", *extra]
+    cmd = [sys.executable, "-m", "thermoopt", "sweep", str(scene), "--out", str(out), "--quiet",
+           "--set", f"load.t_ref={t_ref!r}", *extra]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -83,10 +77,7 @@ def single_loop(points: int = 200) -> float:
     """Scenes per second of ``thermoopt.solve`` called once per grid point (same grid, same machine)."""
     import thermoopt
 
-    with tempfile.TemporaryDirectory() as d:
-        p = Path(d) / "s.toml"
-        p.write_text(SCENE.format(n1=1, n2=1, t_ref=300.0))
-        base = thermoopt.Scene.from_toml(p).without_sweep()
+    base = thermoopt.Scene.from_toml(BASE)
     rng = np.random.default_rng(0)
     strains = rng.uniform(0.005, 0.1, points)
     hots = rng.uniform(300.0, 1300.0, points)

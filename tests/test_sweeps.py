@@ -34,21 +34,9 @@ def point_solve(scene, values):
     return thermoopt.solve(scene.replace(values), on_failure="return")
 
 
-def write_scene(path: Path, sweep_lines: str, extra: str = "") -> Path:
-    path.write_text(f"""title = "sweep test"
-[chain]
-n = 10
-radius = 1.0e-3
-material = "SS304"
-[load]
-strain = 0.025
-t_cold = 300.0
-t_hot = 600.0
-h_wall = 1.0e7
-{extra}
-[sweep]
-{sweep_lines}
-""")
+def write_scene(path: Path, sweep_lines: str) -> Path:
+    """The scene ``base()`` builds (problems/ss304.toml: N = 10 SS304, h_w = 1e7) with a [sweep] table."""
+    path.write_text((ROOT / "problems" / "ss304.toml").read_text() + f"\n[sweep]\n{sweep_lines}\n")
     return path
 
 
