@@ -21,6 +21,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 
@@ -195,8 +196,9 @@ def not_finite(tol: float, detail: str = "") -> Verdict:
     return Verdict(Status.NOT_FINITE, math.inf, nan, nan, 0, nan, nan, tol, None, nan, detail)
 
 
-def judge(per, spread, is_open, finite, tol: float, floor_of, force_scale, heat_scale, contacts, overlap,
-          complete=True, detail: str = "") -> Verdict:
+def judge(per: np.ndarray, spread, is_open: np.ndarray, finite, tol: float, floor_of: Callable[[], Any],
+          force_scale, heat_scale, contacts: Any, overlap, complete: bool | np.ndarray = True,
+          detail: str = "") -> Verdict:
     """The verdict from what a model computed at its state: the acceptance rule, written once.
 
     ``per``: each particle's residual relative to the state's own force and
@@ -214,17 +216,22 @@ def judge(per, spread, is_open, finite, tol: float, floor_of, force_scale, heat_
     finite = finite & np.isfinite(res) & np.isfinite(spread)
     closed = ~is_open.any(0)
     big = np.maximum(res, spread)
-    passed = finite & closed & complete & (big <= tol)
-    above = finite & closed & complete & ~passed
+    # complete is True for every chain: leave it out of the arithmetic (numpy's bool & a Python bool costs ~1 us)
+    judged = finite & closed if complete is True else finite & closed & complete
+    passed = judged & (big <= tol)
+    above = judged & ~passed
     floor = math.nan if np.ndim(above) == 0 else np.full(np.shape(above), math.nan)
     if above.any() if np.ndim(above) else above:
         floor = _pick(above, floor_of(), floor)
     at_floor = above & (big <= floor)
     # the first that holds, in this order, names the verdict
     status = _pick(res >= spread, Status.RESIDUAL, Status.SPREAD)
-    for cond, name in ((at_floor, Status.IMPRECISE), (at_floor & (big <= FLOOR_LIMIT), Status.AT_FLOOR),
-                       (passed, Status.CONVERGED), (~closed, Status.CONTACT_OPEN),
-                       (~np.asarray(complete), Status.INCOMPLETE), (~finite, Status.NOT_FINITE)):
+    steps = [(at_floor, Status.IMPRECISE), (at_floor & (big <= FLOOR_LIMIT), Status.AT_FLOOR),
+             (passed, Status.CONVERGED), (~closed, Status.CONTACT_OPEN)]
+    if complete is not True:
+        steps.append((np.logical_not(complete), Status.INCOMPLETE))
+    steps.append((~finite, Status.NOT_FINITE))
+    for cond, name in steps:
         status = _pick(cond, name, status)
     worst = _pick(closed, per.argmax(0), is_open.argmax(0))  # argmax finds a NaN first: the bad particle
     res = _pick(finite, res, math.inf)
