@@ -41,7 +41,7 @@ def _cat(*parts):
     numpy arrays may carry trailing batch axes (shape (N, B) for B scenes);
     single-contact pieces then have the batch shape and get axis 0 added.
     """
-    if laws._symbolic(*parts):
+    if laws.is_symbolic(*parts):
         # CasADi slices a 1-vector to an empty 1x0, which vertcat counts as a row (N = 1): drop empties
         return ca.vertcat(*[p for p in parts if not (hasattr(p, "numel") and p.numel() == 0)])
     flat = []  # the common case, one scene: scalars and 1-D arrays (kept cheap: it is on the hot path)
@@ -67,7 +67,7 @@ def _lr(x):
     CasADi slices a 1x1 column into a 1x0 row, so single-particle chains get
     explicit 0x1 empties.
     """
-    if laws._symbolic(x) and x.shape[0] == 1:
+    if laws.is_symbolic(x) and x.shape[0] == 1:
         empty = type(x)(0, 1)
         return empty, empty
     return x[:-1], x[1:]
@@ -111,7 +111,7 @@ def material_constants(P) -> dict:
     law = law_of(P)
     fields = law.material_fields
     arrays = (P["radius"], P["E"], P["nu"], P["k"]) + tuple(P[f] for f in fields)
-    symbolic = laws._symbolic(*arrays)
+    symbolic = laws.is_symbolic(*arrays)
     if not symbolic:
         cached = P.get("_materials")
         if cached is not None and all(x is y for x, y in zip(cached[0], arrays)):
@@ -326,7 +326,7 @@ def scaled_residual(z, P):
     w, T = split(z, P)
     rF, rQ = residual(w, T, P)
     rF, rQ = rF / P["F_s"], rQ / P["Q_s"]
-    if laws._symbolic(rF):
+    if laws.is_symbolic(rF):
         return ca.vec(ca.horzcat(rF, rQ).T)
     out = np.empty(2 * len(rF))
     out[0::2], out[1::2] = rF, rQ
@@ -370,7 +370,7 @@ def residual_norm(w, T, P) -> float:
 
 def reference_centres(radius):
     """Reference centre X_m (m) of each particle: R_ref_m + sum_{j<m} 2 R_ref_j."""
-    if laws._symbolic(radius):
+    if laws.is_symbolic(radius):
         left = _lr(radius)[0]
         return radius + ca.vertcat(0, ca.cumsum(2 * left)) if left.shape[0] else radius
     radius = np.asarray(radius, dtype=float)
@@ -387,7 +387,7 @@ def chain_quantities(w, T, P, c=None) -> dict:
     """
     c = contact_state(w, T, P) if c is None else c
     Rr = P["radius"]
-    sym = laws._symbolic(w, T)
+    sym = laws.is_symbolic(w, T)
     n = Rr.shape[0]
     mean = (lambda v: ca.sum1(v) / v.shape[0]) if sym else (lambda v: np.mean(v, axis=0))
     total = ca.sum1 if sym else (lambda v: np.sum(v, axis=0))

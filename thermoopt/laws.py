@@ -15,7 +15,7 @@ import numpy as np
 _SYMBOLIC = (ca.SX, ca.MX, ca.DM)
 
 
-def _symbolic(*xs) -> bool:
+def is_symbolic(*xs) -> bool:
     for x in xs:
         if isinstance(x, _SYMBOLIC):
             return True
@@ -23,16 +23,16 @@ def _symbolic(*xs) -> bool:
 
 
 def sqrt(x):
-    return ca.sqrt(x) if _symbolic(x) else np.sqrt(x)
+    return ca.sqrt(x) if is_symbolic(x) else np.sqrt(x)
 
 
 def cbrt(x):
-    return x ** (1.0 / 3.0) if _symbolic(x) else np.cbrt(x)
+    return x ** (1.0 / 3.0) if is_symbolic(x) else np.cbrt(x)
 
 
 def positive_part(x):
     """max(x, 0): an open contact carries nothing."""
-    return ca.fmax(x, 0) if _symbolic(x) else np.maximum(x, 0.0)
+    return ca.fmax(x, 0) if is_symbolic(x) else np.maximum(x, 0.0)
 
 
 def expanded_radius(r_ref, alpha, T, t_ref):
@@ -74,7 +74,7 @@ def contact_radius(R_star, gamma):
     """Contact radius a = sqrt(gamma R*) (m), eq. (11)."""
     # the floor keeps d(a)/d(gamma) finite (no NaN Jacobians) at open contacts,
     # where a ~ 1e-150 m carries no measurable heat; closed contacts are exact
-    if _symbolic(gamma):
+    if is_symbolic(gamma):
         return sqrt(ca.fmax(gamma, 1e-300) * R_star)
     return sqrt(np.maximum(gamma, 1e-300) * R_star)
 
@@ -100,13 +100,13 @@ def wall_conductance(a, k, h):
     The ghost contact 4 k a in series with convection h pi a^2; ``h = inf``
     (a Python float) is the Dirichlet wall, where only 4 k a is left.
     """
-    if not _symbolic(h) and np.ndim(h) == 0 and math.isinf(float(h)):
+    if not is_symbolic(h) and np.ndim(h) == 0 and math.isinf(float(h)):
         return 4 * k * a
     return 4 * k * a * (h * math.pi * a) / (4 * k + h * math.pi * a)
 
 
 def wall_surface_temperature(T_particle, T_wall, a, k, h):
     """T_ws (K): the wall-side temperature of a particle-wall contact, eq. (18)."""
-    if not _symbolic(h) and np.ndim(h) == 0 and math.isinf(float(h)):
+    if not is_symbolic(h) and np.ndim(h) == 0 and math.isinf(float(h)):
         return T_wall + 0 * T_particle
     return (4 * k * T_particle + h * math.pi * a * T_wall) / (4 * k + h * math.pi * a)

@@ -64,7 +64,7 @@ def start(P: dict, kind: str = "expansion") -> np.ndarray:
     else:
         # the linear profile leaves the chain loose (near contact loss, or alpha < 0):
         # scan the force up from zero for one at which the chain closes (ContactLost if none)
-        F = reduced._bracket_force(P, C)
+        F = reduced.bracket_force(P, C)
         T, _ = existence.heat_at_force(F, P, T)  # the series fixed point: robust at any force
     return chain.join(reduced.state_from_force(F, T, P, C), T, P)
 

@@ -22,7 +22,7 @@ _UNITS = ((1.0, "m"), (1e-3, "mm"), (1e-6, "µm"), (1e-9, "nm"))
 CMAP = "plasma"
 
 
-def _length_unit(length: float) -> tuple[float, str]:
+def length_unit(length: float) -> tuple[float, str]:
     """The largest of m, mm, µm, nm in which ``length`` (m) is at least 1."""
     for factor, name in _UNITS:
         if length >= factor:
@@ -64,7 +64,7 @@ def draw_chain(ax, result) -> None:
     """
     f = _fields(result)
     x, R, T, a, L = f["x"], f["R"], f["T"], f["a"], f["L"]
-    unit, uname = _length_unit(max(L, float(R.max())))
+    unit, uname = length_unit(max(L, float(R.max())))
     s = 1.0 / unit
     if len(x) > MAX_DRAWN:
         _draw_broken(ax, f, s)
@@ -127,7 +127,7 @@ def _draw_broken(ax, f, s: float) -> None:
     ax.set_yticks([])
     ax.set_xticks([])
     d = 2 * float(np.mean(R))
-    d_unit, d_name = _length_unit(d)
+    d_unit, d_name = length_unit(d)
     ax.set_xlabel(f"spheres 1-{SHOWN} and {n - SHOWN + 1}-{n} of {n} (the middle cut out); "
                   f"diameter {d / d_unit:.3g} {d_name}; cyan bars: contact diameters 2a")
 

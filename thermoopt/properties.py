@@ -35,16 +35,16 @@ from .errors import InvalidScene
 FIELDS = ("E", "nu", "k", "alpha", "p_y")
 
 
-def _symbolic(*xs) -> bool:
+def is_symbolic(*xs) -> bool:
     return any(isinstance(x, (ca.SX, ca.MX, ca.DM)) for x in xs)
 
 
 def _max(a, b):
-    return ca.fmax(a, b) if _symbolic(a, b) else np.maximum(a, b)
+    return ca.fmax(a, b) if is_symbolic(a, b) else np.maximum(a, b)
 
 
 def _min(a, b):
-    return ca.fmin(a, b) if _symbolic(a, b) else np.minimum(a, b)
+    return ca.fmin(a, b) if is_symbolic(a, b) else np.minimum(a, b)
 
 
 @dataclass(frozen=True)
@@ -165,7 +165,7 @@ def per_particle(entries: tuple, base, T):
     slot ``base[i]`` holds its t_ref value (as a scene sets it), the table scaled where a fit or a
     sensitivity moves that slot.
     """
-    if _symbolic(T, base):
+    if is_symbolic(T, base):
         return _grouped(entries, lambda e, idx: base[idx] if e is None
                         else base[idx] * (e[0].value(T[idx]) / e[1]))
     T = np.asarray(T, dtype=float)
@@ -181,7 +181,7 @@ def per_particle(entries: tuple, base, T):
 def per_particle_growth(entries: tuple, alpha, T, t_ref):
     """The thermal strain R / R_ref - 1 per particle: alpha (T - t_ref), or the integral of alpha's table
     from t_ref to T (scaled by ``alpha[i] / ref`` as in ``per_particle``)."""
-    if _symbolic(T, alpha, t_ref):
+    if is_symbolic(T, alpha, t_ref):
         return _grouped(entries, lambda e, idx: alpha[idx] * (T[idx] - t_ref) if e is None
                         else alpha[idx] * (e[0].integral(t_ref, T[idx]) / e[1]))
     T = np.asarray(T, dtype=float)

@@ -249,7 +249,7 @@ def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None
         try:
             F = force_at_temperatures(T, P, C)
         except ContactLost:
-            F = _bracket_force(P, C)
+            F = bracket_force(P, C)
         Q, T = series_heat(F, P, T, C)
     F_s, Q_s = P["F_s"], P["Q_s"]
 
@@ -415,7 +415,7 @@ def _bracketed(P: dict, C: Constants, tol: float):
     return F, Q, T, count + len(grid)
 
 
-def _bracket_force(P: dict, C: Constants) -> float:
+def bracket_force(P: dict, C: Constants) -> float:
     """A force at which the chain closes, scanning upward from F -> 0; ContactLost if none does."""
     T = linear_profile(P)
     # Steady temperatures lie between the wall temperatures, which bounds the overlap the gap
@@ -477,4 +477,4 @@ def require_equilibrium(P: dict) -> None:
     if is_decoupled(P):
         decoupled(P)
         return
-    _bracket_force(P, Constants(P))
+    bracket_force(P, Constants(P))

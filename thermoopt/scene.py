@@ -87,7 +87,7 @@ MAX_THERMAL_CHANGE = 0.5
 _LIBRARY_HINT = "a library name (" + ", ".join(LIBRARY) + ") or an inline table {E, nu, k, alpha}"
 
 
-def _show(value: Any) -> str:
+def show_value(value: Any) -> str:
     """A value for an error message: repr, shortened so a message stays one line."""
     return _REPR.repr(value)
 
@@ -104,7 +104,7 @@ def _home_of(key: str) -> str | None:
     return None
 
 
-def _unknown(key: Any, where: str, allowed, prefix: str | None = None) -> InvalidScene:
+def unknown_key(key: Any, where: str, allowed, prefix: str | None = None) -> InvalidScene:
     """The error for an unknown key: nearest valid name, or the table it belongs to.
 
     ``where`` is "[table]" or a dotted key such as "chain.material"; the
@@ -126,14 +126,14 @@ def _unknown(key: Any, where: str, allowed, prefix: str | None = None) -> Invali
 def _number(value: Any, key: str, allowed: str, ok, integer: bool = False) -> float:
     """``value`` as a float (or int) in its allowed range; InvalidScene naming ``key`` otherwise."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise InvalidScene(f"{key} = {_show(value)} is not a number; allowed: {allowed}", key=key)
+        raise InvalidScene(f"{key} = {show_value(value)} is not a number; allowed: {allowed}", key=key)
     if integer:
         if isinstance(value, numbers.Integral):
             v = int(value)
         else:
             f = float(value)
             if not f.is_integer():
-                raise InvalidScene(f"{key} = {_show(value)} is not an integer; allowed: {allowed}", key=key)
+                raise InvalidScene(f"{key} = {show_value(value)} is not an integer; allowed: {allowed}", key=key)
             v = int(f)
     else:
         try:
@@ -141,20 +141,20 @@ def _number(value: Any, key: str, allowed: str, ok, integer: bool = False) -> fl
         except OverflowError:  # an int beyond double range
             v = math.inf if value > 0 else -math.inf
         if not math.isfinite(v):
-            raise InvalidScene(f"{key} = {_show(value)} is not a finite number; allowed: {allowed}", key=key)
+            raise InvalidScene(f"{key} = {show_value(value)} is not a finite number; allowed: {allowed}", key=key)
     if not ok(v):
-        raise InvalidScene(f"{key} = {_show(value)} is out of range; allowed: {allowed}", key=key)
+        raise InvalidScene(f"{key} = {show_value(value)} is out of range; allowed: {allowed}", key=key)
     return v
 
 
-def _choice(value: Any, key: str, choices, extra: str = "") -> str:
+def choose(value: Any, key: str, choices, extra: str = "") -> str:
     """The one of ``choices`` that ``value`` names (any case), else InvalidScene with the nearest one."""
     if isinstance(value, str):
         for c in choices:
             if value.strip().lower() == c.lower():
                 return c
     hint = nearest(value, choices) if isinstance(value, str) else None
-    raise InvalidScene(f"{key} = {_show(value)}" + (f" (did you mean '{hint}'?)" if hint else "")
+    raise InvalidScene(f"{key} = {show_value(value)}" + (f" (did you mean '{hint}'?)" if hint else "")
                        + f"; allowed: {', '.join(choices)}{extra}", key=key)
 
 
@@ -166,7 +166,7 @@ def _h_value(value: Any, key: str) -> float:
     if isinstance(value, str):
         if value.strip().lower() in _INF_WORDS:
             return math.inf
-        raise InvalidScene(f"{key} = {_show(value)} is not a number; allowed: {allowed}", key=key)
+        raise InvalidScene(f"{key} = {show_value(value)} is not a number; allowed: {allowed}", key=key)
     if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)) and value == math.inf:
         return math.inf
     return _number(value, key, allowed, lambda v: v >= 0)
@@ -185,7 +185,7 @@ def _material(value: Any, where: str, tables_ok: bool = False) -> Material:
     if isinstance(value, Mapping):
         for key in value:
             if key not in _MATERIAL_KEYS:
-                raise _unknown(key, where, _MATERIAL_KEYS)
+                raise unknown_key(key, where, _MATERIAL_KEYS)
         missing = [f for f in ("E", "nu", "k", "alpha") if f not in value]
         if missing:
             raise InvalidScene(f"{where} is missing {', '.join(missing)} (an inline material needs E, nu, k, alpha; "
@@ -205,10 +205,10 @@ def _material(value: Any, where: str, tables_ok: bool = False) -> Material:
                 vals[f] = _number(value[f], f"{where}.{f}", RANGES[f][1], RANGES[f][0])
         name = value.get("name", "custom")
         if not isinstance(name, str):
-            raise InvalidScene(f"{where}.name = {_show(name)} must be a string", key=f"{where}.name")
+            raise InvalidScene(f"{where}.name = {show_value(name)} must be a string", key=f"{where}.name")
         return Material(name=name, tables=tuple(tables), **vals)
     extra = "; for one material per particle use chain.materials" if isinstance(value, list) else ""
-    raise InvalidScene(f"{where} = {_show(value)} is not a material; allowed: {_LIBRARY_HINT}{extra}", key=where)
+    raise InvalidScene(f"{where} = {show_value(value)} is not a material; allowed: {_LIBRARY_HINT}{extra}", key=where)
 
 
 def materials_of(table: Mapping, name: str, many: str, one: str, tables_ok: bool = False) -> list[Material]:
@@ -222,18 +222,18 @@ def materials_of(table: Mapping, name: str, many: str, one: str, tables_ok: bool
     if "materials" in table:
         spec = table["materials"]
         if not isinstance(spec, (list, tuple)) or not spec:
-            raise InvalidScene(f"{name}.materials = {_show(spec)}; allowed: {many}", key=f"{name}.materials")
+            raise InvalidScene(f"{name}.materials = {show_value(spec)}; allowed: {many}", key=f"{name}.materials")
         return [_material(m, f"{name}.materials[{i}]", tables_ok) for i, m in enumerate(spec)]
     if "material" in table:
         return [_material(table["material"], f"{name}.material", tables_ok)]
     raise InvalidScene(f"missing required key {name}.material (or {name}.materials): {one}", key=f"{name}.material")
 
 
-def _check_keys(table: Mapping, name: str, extra: Mapping | None = None) -> None:
+def check_keys(table: Mapping, name: str, extra: Mapping | None = None) -> None:
     allowed = {**SCHEMA[name], **(extra or {})}
     for key in table:
         if key not in allowed:
-            raise _unknown(key, f"[{name}]", allowed)
+            raise unknown_key(key, f"[{name}]", allowed)
 
 
 # ------------------------------------------------------------ frozen tables
@@ -257,7 +257,7 @@ class _ReadOnly:
         return self
 
     def __deepcopy__(self, memo):
-        return _thaw(self)
+        return thaw(self)
 
 
 class FrozenDict(_ReadOnly, dict):
@@ -300,21 +300,21 @@ def is_frozen(a: np.ndarray) -> bool:
     return True
 
 
-def _freeze(obj: Any) -> Any:
+def freeze(obj: Any) -> Any:
     if isinstance(obj, Mapping):
-        return FrozenDict({k: _freeze(v) for k, v in obj.items()})
+        return FrozenDict({k: freeze(v) for k, v in obj.items()})
     if isinstance(obj, (list, tuple, np.ndarray)):
-        return FrozenList(_freeze(v) for v in (obj.tolist() if isinstance(obj, np.ndarray) else obj))
+        return FrozenList(freeze(v) for v in (obj.tolist() if isinstance(obj, np.ndarray) else obj))
     if isinstance(obj, np.generic):
         return obj.item()
     return obj
 
 
-def _thaw(obj: Any) -> Any:
+def thaw(obj: Any) -> Any:
     if isinstance(obj, Mapping):
-        return {k: _thaw(v) for k, v in obj.items()}
+        return {k: thaw(v) for k, v in obj.items()}
     if isinstance(obj, list):
-        return [_thaw(v) for v in obj]
+        return [thaw(v) for v in obj]
     return copy.deepcopy(obj)
 
 
@@ -415,7 +415,7 @@ class Scene(WallLoad):
                     + f" (allowed: {', '.join(sorted(TOP_LEVEL))})", key=str(key), source=source)
         for name in SCHEMA:
             if name in data and not isinstance(data[name], Mapping):
-                raise InvalidScene(f"[{name}] must be a table, not {_show(data[name])}", key=name, source=source)
+                raise InvalidScene(f"[{name}] must be a table, not {show_value(data[name])}", key=name, source=source)
         try:
             if "packing" in data:
                 from .packing.scene import PackingScene
@@ -430,7 +430,7 @@ class Scene(WallLoad):
     @classmethod
     def _build(cls, data: dict, source: str | None) -> "Scene":
         for name in ("chain", "load", "solve", "cma", "model"):
-            _check_keys(data.get(name, {}), name, CHAIN_MODEL_KEYS if name == "model" else None)
+            check_keys(data.get(name, {}), name, CHAIN_MODEL_KEYS if name == "model" else None)
         for name, keys in REQUIRED.items():
             if name not in data:
                 extra = " (or a [packing] table instead)" if name == "chain" else ""
@@ -441,7 +441,7 @@ class Scene(WallLoad):
                                        key=f"{name}.{key}")
         title = data.get("title", "")
         if not isinstance(title, str):
-            raise InvalidScene(f"title = {_show(title)} must be a string", key="title")
+            raise InvalidScene(f"title = {show_value(title)} must be a string", key="title")
 
         chain, load = data["chain"], data["load"]
         n = _number(chain["n"], "chain.n", f"an integer, 1 <= n <= {MAX_N:,}", lambda v: 1 <= v <= MAX_N,
@@ -451,7 +451,7 @@ class Scene(WallLoad):
         mats = materials_of(chain, "chain", "a non-empty list of library names or inline tables, repeated to "
                             "length n", _LIBRARY_HINT, tables_ok=True)
         idx = np.arange(n) % len(mats)  # chain.materials repeats along the chain
-        props = _choice(data.get("model", {}).get("properties", "constant"), "model.properties",
+        props = choose(data.get("model", {}).get("properties", "constant"), "model.properties",
                         PROPERTIES)
         if props == "temperature":
             mats = [temperature_dependent(m, "chain.material" if "material" in chain else f"chain.materials[{i}]")
@@ -486,7 +486,7 @@ class Scene(WallLoad):
             raise InvalidCombination(f"{which}: both walls are insulating (h = 0), so the temperatures are undetermined; "
                                "allowed: h > 0 at one wall at least", key="load.h_wall")
         tables = _tables(tabled, arrays, t_cold, t_hot, t_ref)
-        _check_thermal_change(arrays["alpha"], t_cold, t_hot, t_ref, "alpha" in chain, tables)
+        check_thermal_change(arrays["alpha"], t_cold, t_hot, t_ref, "alpha" in chain, tables)
 
         solve = dict(SOLVE_DEFAULTS)
         solve.update(data.get("solve", {}))
@@ -494,24 +494,24 @@ class Scene(WallLoad):
         cma = dict(CMA_DEFAULTS)
         cma.update(data.get("cma", {}))
         if isinstance(cma["c_sigma"], str) or isinstance(cma["c_sigma"], bool):
-            cma["c_sigma"] = _choice(cma["c_sigma"], "cma.c_sigma", CMA_CONSTANTS, " or a number > 0")
+            cma["c_sigma"] = choose(cma["c_sigma"], "cma.c_sigma", CMA_CONSTANTS, " or a number > 0")
         else:
             cma["c_sigma"] = _number(cma["c_sigma"], "cma.c_sigma", "'paper', 'derived' or a number > 0",
                                      lambda v: v > 0)
-        cma["conductivity"] = _choice(cma["conductivity"], "cma.conductivity", CMA_CONDUCTIVITY)
-        contact = _choice(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
+        cma["conductivity"] = choose(cma["conductivity"], "cma.conductivity", CMA_CONDUCTIVITY)
+        contact = choose(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
                           tuple(contact_laws.LAWS))
         _check_law_fields(contact, arrays, mats, idx, chain)
         load_path = _load_path(load.get("path", []), (strain, t_cold, t_hot))
         for s_, tc, th in _states(load_path, (strain, t_cold, t_hot)):
-            _check_thermal_change(arrays["alpha"], tc, th, t_ref, "alpha" in chain, tables)
+            check_thermal_change(arrays["alpha"], tc, th, t_ref, "alpha" in chain, tables)
             _tables(tabled, None, tc, th, t_ref, where="a load.path state's ")
         arrays = {f: frozen_array(a) for f, a in arrays.items()}
         radius = frozen_array(radius)
-        frozen = _freeze(data)
+        frozen = freeze(data)
         scene = cls(title=title, n=n, radius=radius, material_names=names, strain=strain,
                     t_cold=t_cold, t_hot=t_hot, t_ref=t_ref, h_cold=h_cold, h_hot=h_hot,
-                    solve_options=_freeze(solve), cma_options=_freeze(cma), sweep_table=frozen.get("sweep"),
+                    solve_options=freeze(solve), cma_options=freeze(cma), sweep_table=frozen.get("sweep"),
                     data=frozen, source=source, contact=contact, load_path=load_path, tables=tables, **arrays)
         _check_magnitudes(scene)
         return scene
@@ -539,19 +539,19 @@ class Scene(WallLoad):
         """
         changes = dict(overrides or {})
         changes.update({k.replace("__", "."): v for k, v in dotted.items()})
-        data = _thaw(self.data)
+        data = thaw(self.data)
         for key, value in changes.items():
             set_dotted(data, key, value)
         return Scene.from_dict(data, source=self.source)
 
     def without_sweep(self) -> "Scene":
         """The same scene without its [sweep] table."""
-        data = {k: v for k, v in _thaw(self.data).items() if k != "sweep"}
+        data = {k: v for k, v in thaw(self.data).items() if k != "sweep"}
         return Scene.from_dict(data, source=self.source)
 
     def to_dict(self) -> dict:
         """The scene's tables, as given (plus nothing invented), as plain mutable dicts."""
-        return _thaw(self.data)
+        return thaw(self.data)
 
     # a Scene is immutable: copies are the scene itself; pickling re-validates
     def __copy__(self) -> "Scene":
@@ -663,18 +663,18 @@ def _check_law_fields(contact: str, arrays: dict, mats: list, idx, chain: Mappin
 def _load_path(spec: Any, start: tuple) -> tuple:
     """The validated load.path entries, each a frozen mapping of some of strain, t_cold, t_hot."""
     if not isinstance(spec, (list, tuple)):
-        raise InvalidScene(f"load.path = {_show(spec)} is not a list; allowed: a list of tables such as "
+        raise InvalidScene(f"load.path = {show_value(spec)} is not a list; allowed: a list of tables such as "
                            "[{ t_hot = 900.0 }, { t_hot = 300.0 }]", key="load.path")
     out = []
     for i, entry in enumerate(spec):
         where = f"load.path[{i}]"
         if not isinstance(entry, Mapping) or not entry:
-            raise InvalidScene(f"{where} = {_show(entry)}; allowed: a table changing some of "
+            raise InvalidScene(f"{where} = {show_value(entry)}; allowed: a table changing some of "
                                f"{', '.join(PATH_KEYS)}", key=where)
         vals = {}
         for key, value in entry.items():
             if key not in PATH_KEYS:
-                raise _unknown(key, where, PATH_KEYS, prefix=where + ".")
+                raise unknown_key(key, where, PATH_KEYS, prefix=where + ".")
             if key == "strain":
                 vals[key] = _number(value, f"{where}.strain", "0 < strain < 1", lambda v: 0 < v < 1)
             else:
@@ -704,7 +704,7 @@ def _radii(r: Any, n: int) -> np.ndarray:
     return np.full(n, _number(r, "chain.radius", "radius > 0 (m), or a list of n", lambda v: v > 0))
 
 
-def _check_thermal_change(alpha: np.ndarray, t_cold: float, t_hot: float, t_ref: float, override: bool,
+def check_thermal_change(alpha: np.ndarray, t_cold: float, t_hot: float, t_ref: float, override: bool,
                           tables: tuple = ()) -> None:
     """Every radius changes by less than MAX_THERMAL_CHANGE between the wall temperatures.
 
@@ -771,16 +771,16 @@ def validate_solve_options(opts: Mapping, prefix: str = "") -> dict:
     out.update(opts)
     for key in out:
         if key not in SCHEMA["solve"] and key != "on_failure":
-            raise _unknown(key, "[solve]" if prefix else "the solve options", list(SCHEMA["solve"]), prefix=prefix)
-    out["method"] = _choice(out["method"], prefix + "method", METHODS)
+            raise unknown_key(key, "[solve]" if prefix else "the solve options", list(SCHEMA["solve"]), prefix=prefix)
+    out["method"] = choose(out["method"], prefix + "method", METHODS)
     out["tol"] = _number(out["tol"], prefix + "tol", "1e-15 <= tol <= 1e-3", lambda v: 1e-15 <= v <= 1e-3)
     out["max_iter"] = _number(out["max_iter"], prefix + "max_iter", "an integer, 1 <= max_iter <= 100000",
                               lambda v: 1 <= v <= 100_000, integer=True)
-    out["continuation"] = _choice(out["continuation"], prefix + "continuation", CONTINUATION)
+    out["continuation"] = choose(out["continuation"], prefix + "continuation", CONTINUATION)
     out["validity"] = _number(out["validity"], prefix + "validity", "validity > 0 (bound on a/R)",
                               lambda v: v > 0)
     if "on_failure" in out:
-        out["on_failure"] = _choice(out["on_failure"], "on_failure", ("raise", "return"))
+        out["on_failure"] = choose(out["on_failure"], "on_failure", ("raise", "return"))
     return out
 
 
@@ -792,7 +792,7 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
     always means what it says.
     """
     if not isinstance(key, str):
-        raise InvalidScene(f"a scene key must be a dotted string such as load.t_hot, not {_show(key)}")
+        raise InvalidScene(f"a scene key must be a dotted string such as load.t_hot, not {show_value(key)}")
     parts = key.split(".")
     if len(parts) == 1:
         if key != "title":
@@ -808,11 +808,11 @@ def set_dotted(data: dict, key: str, value: Any) -> None:
                            + " (allowed: chain, packing, load, solve, model, cma)", key=key)
     allowed = {**SCHEMA[table], **(CHAIN_MODEL_KEYS if table == "model" else {})}
     if name not in allowed:
-        exc = _unknown(name, f"[{table}]", allowed)
+        exc = unknown_key(name, f"[{table}]", allowed)
         raise InvalidScene(exc.detail, key=key)
     tab = data.setdefault(table, {})
     if not isinstance(tab, dict):
-        raise InvalidScene(f"[{table}] must be a table, not {_show(tab)}", key=table)
+        raise InvalidScene(f"[{table}] must be a table, not {show_value(tab)}", key=table)
     if table == "load" and name == "h_wall":
         tab.pop("h_cold", None)
         tab.pop("h_hot", None)
@@ -831,5 +831,5 @@ def parse_value(text: str) -> Any:
     except tomllib.TOMLDecodeError:
         return text
     except RecursionError:
-        raise InvalidScene(f"--set value {_show(text)} is nested too deeply; allowed: lists and tables nested "
+        raise InvalidScene(f"--set value {show_value(text)} is nested too deeply; allowed: lists and tables nested "
                            f"at most {MAX_DEPTH} deep") from None

@@ -113,7 +113,7 @@ class ContactLaw:
 
         from .. import laws
 
-        return ca.fmin(left, right) if laws._symbolic(left, right) else np.minimum(left, right)
+        return ca.fmin(left, right) if laws.is_symbolic(left, right) else np.minimum(left, right)
 
     def __repr__(self) -> str:
         return f"<contact law {self.name}>"

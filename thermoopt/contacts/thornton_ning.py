@@ -32,13 +32,13 @@ from .base import INVERTIBLE, ContactConstants, ContactLaw
 
 
 def _where(cond, a, b):
-    if laws._symbolic(cond, a, b):
+    if laws.is_symbolic(cond, a, b):
         return ca.if_else(cond, a, b)
     return np.where(cond, a, b)
 
 
 def _fmax(a, b):
-    return ca.fmax(a, b) if laws._symbolic(a, b) else np.maximum(a, b)
+    return ca.fmax(a, b) if laws.is_symbolic(a, b) else np.maximum(a, b)
 
 
 def yield_overlap(E_star, R_star, p_y):

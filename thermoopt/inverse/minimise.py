@@ -192,7 +192,7 @@ class _FullSpace:
             P = prob.params_at(s)
             w, T = chain.split(x[: 2 * prob.n], pt0.P)
             try:
-                state = prob._newton(P, w, T) or prob._reduced(P, T)
+                state = prob.newton_state(P, w, T) or prob.reduced_state(P, T)
             except NoEquilibrium:
                 continue
             pt = prob.at_state(s, P, state)

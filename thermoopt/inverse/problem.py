@@ -95,11 +95,11 @@ class Problem:
         state = None
         if tracked and self.n > MARCH_FIRST:
             ds = s - guess.s
-            state = self._reduced(P, guess.T + guess.dT @ ds, polish=False, quiet=True)
+            state = self.reduced_state(P, guess.T + guess.dT @ ds, polish=False, quiet=True)
         if state is None and tracked:
             state = self._track(guess, s, P, depth=0)
         if state is None:
-            state = self._reduced(P, None if guess is None else guess.T)
+            state = self.reduced_state(P, None if guess is None else guess.T)
         return self.at_state(s, P, state)
 
     def at_state(self, s, P, state) -> Point:
@@ -109,7 +109,7 @@ class Problem:
 
     def _track(self, base: Point, s, P, depth: int):
         ds = s - base.s
-        state = self._newton(P, base.w + base.dw @ ds, base.T + base.dT @ ds)
+        state = self.newton_state(P, base.w + base.dw @ ds, base.T + base.dT @ ds)
         if state is not None or depth >= 3:
             return state
         mid = base.s + ds / 2
@@ -129,7 +129,7 @@ class Problem:
         r, J, gamma = self.kernel(z, p)
         return np.array(r).ravel(), J, np.array(gamma).ravel()
 
-    def _newton(self, P, w, T, max_iter: int = 12):
+    def newton_state(self, P, w, T, max_iter: int = 12):
         """The engine's Newton (``batch.newton``, this point as a batch of one) from a predicted state,
         verified by the one verifier after every step; None if it does not verify.
 
@@ -144,7 +144,7 @@ class Problem:
         z = z[:, 0]
         return (*chain.split(z, P), self._eval(z, chain.parameter_vector(P))[1])
 
-    def _reduced(self, P, T0, polish: bool = True, quiet: bool = False):
+    def reduced_state(self, P, T0, polish: bool = True, quiet: bool = False):
         """The engine's exact reduced march (robust from any start), polished by Newton if it falls short.
 
         ``quiet``: one warm-started try, None instead of an error (the fast path of long chains).
@@ -161,7 +161,7 @@ class Problem:
             res, why = v.residual, v.reason
             if v.ok:
                 return w, T
-            state = self._newton(P, w, T) if polish else None
+            state = self.newton_state(P, w, T) if polish else None
             if state is not None:
                 return state
             last = ConvergenceError(f"the reduced march did not verify: {why}", reason=why, residual=res)

@@ -231,7 +231,7 @@ def law_at(law, gamma, R_star, E_star, conductance, derivatives: bool):
     return out
 
 
-def _pair_modulus(model: Model, i, j):
+def pair_modulus(model: Model, i, j):
     key = ("E*", i.tobytes(), j.tobytes())
     hit = model._cache.get("pair_modulus")
     if hit is not None and hit[0] == key:
@@ -278,7 +278,7 @@ def evaluate(model: Model, cs: ContactSet, x: np.ndarray, T: np.ndarray, derivat
     n = branch / np.where(dist > 0, dist, 1.0)[:, None]
     gamma = R[i] + R[j] - dist
     R_star = laws.effective_radius(R[i], R[j])
-    E_star, k_star = _pair_modulus(model, i, j)
+    E_star, k_star = pair_modulus(model, i, j)
     pl = law_at(law, gamma, R_star, E_star, lambda a: laws.pair_conductance(a, k_star), derivatives)
     Q = pl["G"] * (T[i] - T[j])
     N = model.n

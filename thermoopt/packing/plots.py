@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 from ..io import atomic_savefig
-from ..plots import CMAP, _length_unit
+from ..plots import CMAP, length_unit
 
 #: Widest network line (points), for the largest force or heat flow drawn.
 MAX_WIDTH = 4.0
@@ -54,7 +54,7 @@ def plot_network(centres, radii, T, ci, cj, force, heat, box: Sequence[float], d
         section = R ** 2 - (x[:, 1] - y0) ** 2
         shown = section > 0
         drawn_R = np.sqrt(np.maximum(section, 0.0))
-        s, u = _length_unit(max(Lx, H))
+        s, u = length_unit(max(Lx, H))
         where = f"slice |y - {y0 / s:.4g} {u}| < R: {int(shown.sum())} of {len(R)} spheres"
     else:
         shown = np.ones(len(R), dtype=bool)
@@ -63,7 +63,7 @@ def plot_network(centres, radii, T, ci, cj, force, heat, box: Sequence[float], d
     keep = shown[ci] & ((cj < 0) | shown[np.maximum(cj, 0)])
     segments = _segments(x, R, ci[keep], cj[keep], Lx, H)
 
-    scale, unit = _length_unit(max(Lx, H))
+    scale, unit = length_unit(max(Lx, H))
     fig = Figure(figsize=(11.0, 4.6 * max(0.6, min(H / Lx, 2.0)) + 1.2), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
     finite = temp[shown & np.isfinite(temp)]

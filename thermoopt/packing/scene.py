@@ -86,7 +86,7 @@ class PackingScene(WallLoad):
     @classmethod
     def _build(cls, data: dict, source: str | None, packing: Packing | None = None) -> "PackingScene":
         for name in ("load", "solve", "model"):
-            chain_scene._check_keys(data.get(name, {}), name)
+            chain_scene.check_keys(data.get(name, {}), name)
         if "cma" in data:
             raise InvalidScene("[cma] applies to chains; the continuum model is not defined for packings",
                                key="cma")
@@ -95,7 +95,7 @@ class PackingScene(WallLoad):
         pk = data.get("packing", {})
         for key in pk:
             if key not in PACKING_KEYS:
-                raise chain_scene._unknown(key, "[packing]", list(PACKING_KEYS))
+                raise chain_scene.unknown_key(key, "[packing]", list(PACKING_KEYS))
         if "load" not in data:
             raise InvalidScene("missing table [load] (it needs strain, t_cold, t_hot)", key="load")
         for key in ("strain", "t_cold", "t_hot"):
@@ -104,26 +104,26 @@ class PackingScene(WallLoad):
                                    key=f"load.{key}")
         title = data.get("title", "")
         if not isinstance(title, str):
-            raise InvalidScene(f"title = {chain_scene._show(title)} must be a string", key="title")
+            raise InvalidScene(f"title = {chain_scene.show_value(title)} must be a string", key="title")
         load = _load(data["load"])
         solve = dict(chain_scene.SOLVE_DEFAULTS)
         solve.update(data.get("solve", {}))
         solve = validate_packing_options(solve, prefix="solve.")
-        contact = chain_scene._choice(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
+        contact = chain_scene.choose(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
                                       tuple(contact_laws.LAWS))
         packing, spec = (packing, {"sides": packing.sides}) if packing is not None else _packing(pk, source)
         alpha = packing.per_particle("alpha")
-        chain_scene._check_thermal_change(alpha, load["t_cold"], load["t_hot"], load["t_ref"], False)
-        frozen = chain_scene._freeze(data)
-        return cls(title=title, packing=packing, solve_options=chain_scene._freeze(solve),
-                   spec=chain_scene._freeze(spec), data=frozen, source=source, contact=contact,
+        chain_scene.check_thermal_change(alpha, load["t_cold"], load["t_hot"], load["t_ref"], False)
+        frozen = chain_scene.freeze(data)
+        return cls(title=title, packing=packing, solve_options=chain_scene.freeze(solve),
+                   spec=chain_scene.freeze(spec), data=frozen, source=source, contact=contact,
                    sweep_table=frozen.get("sweep"), **load)
 
     def replace(self, overrides: Mapping[str, Any] | None = None, **dotted: Any) -> "PackingScene":
         """A new, validated scene with dotted keys changed, e.g. ``{"load.t_hot": 900}``."""
         changes = dict(overrides or {})
         changes.update({k.replace("__", "."): v for k, v in dotted.items()})
-        data = chain_scene._thaw(self.data)
+        data = chain_scene.thaw(self.data)
         for key, value in changes.items():
             chain_scene.set_dotted(data, key, value)
         if "packing" not in data:  # a scene made from_packing: same spheres, changed tables
@@ -134,12 +134,12 @@ class PackingScene(WallLoad):
         return chain_scene.Scene.from_dict(data, source=self.source)
 
     def without_sweep(self) -> "PackingScene":
-        data = {k: v for k, v in chain_scene._thaw(self.data).items() if k != "sweep"}
+        data = {k: v for k, v in chain_scene.thaw(self.data).items() if k != "sweep"}
         return chain_scene.Scene.from_dict(data, source=self.source)
 
     def to_dict(self) -> dict:
         """The scene's tables as given, as plain mutable dicts."""
-        return chain_scene._thaw(self.data)
+        return chain_scene.thaw(self.data)
 
     def __copy__(self):
         return self
@@ -207,7 +207,7 @@ def _materials(pk: Mapping) -> list[Material]:
 def _packing(pk: Mapping, source: str | None) -> tuple[Packing, dict]:
     """The Packing of a [packing] table and its validated keys."""
     n = chain_scene._number
-    sides = chain_scene._choice(pk.get("sides", "periodic"), "packing.sides", SIDES)
+    sides = chain_scene.choose(pk.get("sides", "periodic"), "packing.sides", SIDES)
     if ("lattice" in pk) == ("file" in pk):
         key = "packing.lattice" if "file" not in pk else "packing.file"
         raise InvalidScene(f"{key}: [packing] needs exactly one of packing.lattice (" + ", ".join(LATTICES)
@@ -222,13 +222,13 @@ def _packing(pk: Mapping, source: str | None) -> tuple[Packing, dict]:
     mats = _materials(pk)
     if "box" in pk:
         raise InvalidScene("packing.box applies to packing.file; a lattice sets its own box", key="packing.box")
-    kind = chain_scene._choice(pk["lattice"], "packing.lattice", LATTICES)
+    kind = chain_scene.choose(pk["lattice"], "packing.lattice", LATTICES)
     dim = 2 if kind in LATTICES_2D else 3
     if "cells" not in pk:
         raise InvalidScene(f"missing required key packing.cells: {PACKING_KEYS['cells']}", key="packing.cells")
     cells = pk["cells"]
     if not isinstance(cells, (list, tuple)) or len(cells) != dim:
-        raise InvalidScene(f"packing.cells = {chain_scene._show(cells)}; allowed: {dim} integers >= 1 for a "
+        raise InvalidScene(f"packing.cells = {chain_scene.show_value(cells)}; allowed: {dim} integers >= 1 for a "
                            f"{kind} lattice ({'[nx, nz]' if dim == 2 else '[nx, ny, nz]'})", key="packing.cells")
     cells = [n(c, "packing.cells", f"{dim} integers, 1 <= each <= {_LIMIT_CELLS:,}",
                lambda v: 1 <= v <= _LIMIT_CELLS, integer=True) for c in cells]
@@ -253,7 +253,7 @@ def _from_file(pk: Mapping, mats: list[Material], sides: str, source: str | None
     """A packing read by ``thermoopt.packing.files`` (CSV or LAMMPS/LIGGGHTS dump)."""
     path = pk["file"]
     if not isinstance(path, str) or not path.strip():
-        raise InvalidScene(f"packing.file = {chain_scene._show(path)}; allowed: {PACKING_KEYS['file']}",
+        raise InvalidScene(f"packing.file = {chain_scene.show_value(path)}; allowed: {PACKING_KEYS['file']}",
                            key="packing.file")
     if source and not os.path.isabs(path):
         path = os.path.join(os.path.dirname(os.path.abspath(source)), path)
@@ -265,7 +265,7 @@ def _from_file(pk: Mapping, mats: list[Material], sides: str, source: str | None
     box = pk.get("box")
     if box is not None:
         if not isinstance(box, (list, tuple)) or len(box) != 3:
-            raise InvalidScene(f"packing.box = {chain_scene._show(box)}; allowed: {PACKING_KEYS['box']}",
+            raise InvalidScene(f"packing.box = {chain_scene.show_value(box)}; allowed: {PACKING_KEYS['box']}",
                                key="packing.box")
         box = [n_ for n_ in (chain_scene._number(b, "packing.box", PACKING_KEYS["box"], lambda v: v >= 0)
                              for b in box)]
