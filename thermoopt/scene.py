@@ -123,7 +123,7 @@ def unknown_key(key: Any, where: str, allowed, prefix: str | None = None) -> Inv
     return InvalidScene(text + f" (allowed: {', '.join(map(str, allowed))})", key=prefix + name)
 
 
-def _number(value: Any, key: str, allowed: str, ok, integer: bool = False) -> float:
+def number_value(value: Any, key: str, allowed: str, ok, integer: bool = False) -> float:
     """``value`` as a float (or int) in its allowed range; InvalidScene naming ``key`` otherwise."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise InvalidScene(f"{key} = {show_value(value)} is not a number; allowed: {allowed}", key=key)
@@ -158,18 +158,18 @@ def choose(value: Any, key: str, choices, extra: str = "") -> str:
                        + f"; allowed: {', '.join(choices)}{extra}", key=key)
 
 
-_INF_WORDS = ("inf", "infinite", "infinity", "perfect")
+INF_WORDS = ("inf", "infinite", "infinity", "perfect")
 
 
-def _h_value(value: Any, key: str) -> float:
+def h_value(value: Any, key: str) -> float:
     allowed = "h >= 0 (W/(m^2 K)) or 'inf' for a perfectly conducting wall"
     if isinstance(value, str):
-        if value.strip().lower() in _INF_WORDS:
+        if value.strip().lower() in INF_WORDS:
             return math.inf
         raise InvalidScene(f"{key} = {show_value(value)} is not a number; allowed: {allowed}", key=key)
     if isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)) and value == math.inf:
         return math.inf
-    return _number(value, key, allowed, lambda v: v >= 0)
+    return number_value(value, key, allowed, lambda v: v >= 0)
 
 
 _MATERIAL_KEYS = ("E", "nu", "k", "alpha", "p_y", "name")
@@ -202,7 +202,7 @@ def _material(value: Any, where: str, tables_ok: bool = False) -> Material:
                 tables.append((f, tab))
                 vals[f] = tab.v[0]
             else:
-                vals[f] = _number(value[f], f"{where}.{f}", RANGES[f][1], RANGES[f][0])
+                vals[f] = number_value(value[f], f"{where}.{f}", RANGES[f][1], RANGES[f][0])
         name = value.get("name", "custom")
         if not isinstance(name, str):
             raise InvalidScene(f"{where}.name = {show_value(name)} must be a string", key=f"{where}.name")
@@ -444,7 +444,7 @@ class Scene(WallLoad):
             raise InvalidScene(f"title = {show_value(title)} must be a string", key="title")
 
         chain, load = data["chain"], data["load"]
-        n = _number(chain["n"], "chain.n", f"an integer, 1 <= n <= {MAX_N:,}", lambda v: 1 <= v <= MAX_N,
+        n = number_value(chain["n"], "chain.n", f"an integer, 1 <= n <= {MAX_N:,}", lambda v: 1 <= v <= MAX_N,
                     integer=True)
         radius = _radii(chain["radius"], n)
 
@@ -463,7 +463,7 @@ class Scene(WallLoad):
                 tabled[f] = ((tab,) * n, [f"chain.{f}"] * n)
                 arrays[f] = np.full(n, tab.v[0])
             elif f in chain:
-                arrays[f] = np.full(n, _number(chain[f], f"chain.{f}", RANGES[f][1], RANGES[f][0]))
+                arrays[f] = np.full(n, number_value(chain[f], f"chain.{f}", RANGES[f][1], RANGES[f][0]))
             else:
                 arrays[f] = np.array([math.nan if getattr(m, f) is None else getattr(m, f) for m in mats],
                                      dtype=float)[idx]
@@ -473,14 +473,14 @@ class Scene(WallLoad):
                     tabled[f] = (tuple(mats[int(i)].table(f) for i in idx), [f"{w}.{f}" for w in wheres])
         names = tuple(mats[i].name for i in idx) if len(mats) > 1 else (mats[0].name,) * n
 
-        strain = _number(load["strain"], "load.strain", "0 < strain < 1", lambda v: 0 < v < 1)
+        strain = number_value(load["strain"], "load.strain", "0 < strain < 1", lambda v: 0 < v < 1)
         temp = "a temperature > 0 K"
-        t_cold = _number(load["t_cold"], "load.t_cold", temp, lambda v: v > 0)
-        t_hot = _number(load["t_hot"], "load.t_hot", temp, lambda v: v > 0)
-        t_ref = _number(load.get("t_ref", t_cold), "load.t_ref", temp, lambda v: v > 0)
-        h_wall = _h_value(load.get("h_wall", math.inf), "load.h_wall")
-        h_cold = _h_value(load["h_cold"], "load.h_cold") if "h_cold" in load else h_wall
-        h_hot = _h_value(load["h_hot"], "load.h_hot") if "h_hot" in load else h_wall
+        t_cold = number_value(load["t_cold"], "load.t_cold", temp, lambda v: v > 0)
+        t_hot = number_value(load["t_hot"], "load.t_hot", temp, lambda v: v > 0)
+        t_ref = number_value(load.get("t_ref", t_cold), "load.t_ref", temp, lambda v: v > 0)
+        h_wall = h_value(load.get("h_wall", math.inf), "load.h_wall")
+        h_cold = h_value(load["h_cold"], "load.h_cold") if "h_cold" in load else h_wall
+        h_hot = h_value(load["h_hot"], "load.h_hot") if "h_hot" in load else h_wall
         if h_cold == 0 and h_hot == 0:
             which = "load.h_wall" if "h_cold" not in load and "h_hot" not in load else "load.h_cold, load.h_hot"
             raise InvalidCombination(f"{which}: both walls are insulating (h = 0), so the temperatures are undetermined; "
@@ -496,7 +496,7 @@ class Scene(WallLoad):
         if isinstance(cma["c_sigma"], str) or isinstance(cma["c_sigma"], bool):
             cma["c_sigma"] = choose(cma["c_sigma"], "cma.c_sigma", CMA_CONSTANTS, " or a number > 0")
         else:
-            cma["c_sigma"] = _number(cma["c_sigma"], "cma.c_sigma", "'paper', 'derived' or a number > 0",
+            cma["c_sigma"] = number_value(cma["c_sigma"], "cma.c_sigma", "'paper', 'derived' or a number > 0",
                                      lambda v: v > 0)
         cma["conductivity"] = choose(cma["conductivity"], "cma.conductivity", CMA_CONDUCTIVITY)
         contact = choose(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
@@ -561,7 +561,7 @@ class Scene(WallLoad):
         return self
 
     def __reduce__(self):
-        return (_rebuild, (self.to_dict(), self.source))
+        return (rebuild_scene, (self.to_dict(), self.source))
 
     def __repr__(self) -> str:
         return f"Scene({self.title!r}: {self.describe()})"
@@ -644,7 +644,7 @@ def _tables(tabled: dict, arrays: dict | None, t_cold: float, t_hot: float, t_re
     return tuple(out)
 
 
-def _rebuild(data: dict, source: str | None) -> Scene:
+def rebuild_scene(data: dict, source: str | None) -> Scene:
     return Scene.from_dict(data, source=source)
 
 
@@ -676,9 +676,9 @@ def _load_path(spec: Any, start: tuple) -> tuple:
             if key not in PATH_KEYS:
                 raise unknown_key(key, where, PATH_KEYS, prefix=where + ".")
             if key == "strain":
-                vals[key] = _number(value, f"{where}.strain", "0 < strain < 1", lambda v: 0 < v < 1)
+                vals[key] = number_value(value, f"{where}.strain", "0 < strain < 1", lambda v: 0 < v < 1)
             else:
-                vals[key] = _number(value, f"{where}.{key}", "a temperature > 0 K", lambda v: v > 0)
+                vals[key] = number_value(value, f"{where}.{key}", "a temperature > 0 K", lambda v: v > 0)
         out.append(FrozenDict(vals))
     return tuple(out)
 
@@ -699,9 +699,9 @@ def _radii(r: Any, n: int) -> np.ndarray:
         if len(r) != n:
             raise InvalidScene(f"chain.radius has {len(r)} entries but chain.n = {n}; allowed: one radius > 0 (m) "
                                "or a list of n", key="chain.radius")
-        return np.array([_number(v, f"chain.radius[{i}]", "radius > 0 (m)", lambda v: v > 0)
+        return np.array([number_value(v, f"chain.radius[{i}]", "radius > 0 (m)", lambda v: v > 0)
                          for i, v in enumerate(r)])
-    return np.full(n, _number(r, "chain.radius", "radius > 0 (m), or a list of n", lambda v: v > 0))
+    return np.full(n, number_value(r, "chain.radius", "radius > 0 (m), or a list of n", lambda v: v > 0))
 
 
 def check_thermal_change(alpha: np.ndarray, t_cold: float, t_hot: float, t_ref: float, override: bool,
@@ -773,11 +773,11 @@ def validate_solve_options(opts: Mapping, prefix: str = "") -> dict:
         if key not in SCHEMA["solve"] and key != "on_failure":
             raise unknown_key(key, "[solve]" if prefix else "the solve options", list(SCHEMA["solve"]), prefix=prefix)
     out["method"] = choose(out["method"], prefix + "method", METHODS)
-    out["tol"] = _number(out["tol"], prefix + "tol", "1e-15 <= tol <= 1e-3", lambda v: 1e-15 <= v <= 1e-3)
-    out["max_iter"] = _number(out["max_iter"], prefix + "max_iter", "an integer, 1 <= max_iter <= 100000",
+    out["tol"] = number_value(out["tol"], prefix + "tol", "1e-15 <= tol <= 1e-3", lambda v: 1e-15 <= v <= 1e-3)
+    out["max_iter"] = number_value(out["max_iter"], prefix + "max_iter", "an integer, 1 <= max_iter <= 100000",
                               lambda v: 1 <= v <= 100_000, integer=True)
     out["continuation"] = choose(out["continuation"], prefix + "continuation", CONTINUATION)
-    out["validity"] = _number(out["validity"], prefix + "validity", "validity > 0 (bound on a/R)",
+    out["validity"] = number_value(out["validity"], prefix + "validity", "validity > 0 (bound on a/R)",
                               lambda v: v > 0)
     if "on_failure" in out:
         out["on_failure"] = choose(out["on_failure"], "on_failure", ("raise", "return"))

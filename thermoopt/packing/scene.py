@@ -150,7 +150,7 @@ class PackingScene(WallLoad):
     def __reduce__(self):
         if "packing" not in self.data:
             return (_from_packing, (self.packing, self.to_dict()))
-        return (chain_scene._rebuild, (self.to_dict(), self.source))
+        return (chain_scene.rebuild_scene, (self.to_dict(), self.source))
 
     def __repr__(self) -> str:
         return f"PackingScene({self.title!r}: {self.describe()})"
@@ -181,7 +181,7 @@ def validate_packing_options(opts: Mapping, prefix: str = "") -> dict:
 
 
 def _load(load: Mapping) -> dict:
-    n = chain_scene._number
+    n = chain_scene.number_value
     temp = "a temperature > 0 K"
     t_cold = n(load["t_cold"], "load.t_cold", temp, lambda v: v > 0)
     out = {
@@ -190,9 +190,9 @@ def _load(load: Mapping) -> dict:
         "t_hot": n(load["t_hot"], "load.t_hot", temp, lambda v: v > 0),
         "t_ref": n(load.get("t_ref", t_cold), "load.t_ref", temp, lambda v: v > 0),
     }
-    h_wall = chain_scene._h_value(load.get("h_wall", math.inf), "load.h_wall")
-    out["h_cold"] = chain_scene._h_value(load["h_cold"], "load.h_cold") if "h_cold" in load else h_wall
-    out["h_hot"] = chain_scene._h_value(load["h_hot"], "load.h_hot") if "h_hot" in load else h_wall
+    h_wall = chain_scene.h_value(load.get("h_wall", math.inf), "load.h_wall")
+    out["h_cold"] = chain_scene.h_value(load["h_cold"], "load.h_cold") if "h_cold" in load else h_wall
+    out["h_hot"] = chain_scene.h_value(load["h_hot"], "load.h_hot") if "h_hot" in load else h_wall
     if out["h_cold"] == 0 and out["h_hot"] == 0:
         raise InvalidScene("load.h_wall: both walls are insulating (h = 0), so the temperatures are undetermined; "
                            "allowed: h > 0 at one wall at least", key="load.h_wall")
@@ -206,7 +206,7 @@ def _materials(pk: Mapping) -> list[Material]:
 
 def _packing(pk: Mapping, source: str | None) -> tuple[Packing, dict]:
     """The Packing of a [packing] table and its validated keys."""
-    n = chain_scene._number
+    n = chain_scene.number_value
     sides = chain_scene.choose(pk.get("sides", "periodic"), "packing.sides", SIDES)
     if ("lattice" in pk) == ("file" in pk):
         key = "packing.lattice" if "file" not in pk else "packing.file"
@@ -267,7 +267,7 @@ def _from_file(pk: Mapping, mats: list[Material], sides: str, source: str | None
         if not isinstance(box, (list, tuple)) or len(box) != 3:
             raise InvalidScene(f"packing.box = {chain_scene.show_value(box)}; allowed: {PACKING_KEYS['box']}",
                                key="packing.box")
-        box = [n_ for n_ in (chain_scene._number(b, "packing.box", PACKING_KEYS["box"], lambda v: v >= 0)
+        box = [n_ for n_ in (chain_scene.number_value(b, "packing.box", PACKING_KEYS["box"], lambda v: v >= 0)
                              for b in box)]
     if len(mats) == 1 and "material" in pk:  # one material for every sphere
         table, default = None, mats[0]

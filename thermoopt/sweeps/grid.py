@@ -41,8 +41,8 @@ class Axis:
         """The values as floats (h words such as 'inf' as inf), or None if some value is not a number."""
         out = []
         for v in self.values:
-            # the words a scene reads as a perfect wall (scene._h_value)
-            if isinstance(v, str) and self.key in _H_KEYS and v.strip().lower() in scene_mod._INF_WORDS:
+            # the words a scene reads as a perfect wall (scene.h_value)
+            if isinstance(v, str) and self.key in _H_KEYS and v.strip().lower() in scene_mod.INF_WORDS:
                 out.append(math.inf)
             elif isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)):
                 out.append(float(v))
