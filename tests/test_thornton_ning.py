@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import thermoopt
-from thermoopt import InvalidScene, Scene, contacts, laws
+from thermoopt import InvalidScene, Scene, contacts, laws, paths
 from thermoopt.contacts import thornton_ning as tn
 from thermoopt.materials import LIBRARY
 
@@ -212,3 +212,73 @@ def test_fit_recovers_p_y_of_one_material():
     assert f.converged and abs(f.params["p_y:Al"] / 4.4e8 - 1) < 1e-5
     with pytest.raises(InvalidScene, match="p_y"):
         inverse.fit(_scene("Al", "hertz"), data, ["p_y"])
+
+
+def test_elastic_range_is_hertz_bit_for_bit():
+    """Where ``in_elastic_range`` holds, force, radius and energy are Hertz's exactly (the elastic route
+    reuses the Hertz verdict on that promise); it fails at yield and once the history has yielded."""
+    hz = contacts.get("hertz")
+    g_y = tn.yield_overlap(E, R, PY)
+    g = np.array([1e-3, 0.3, 0.9, 0.999999]) * g_y
+    for gm in (0.0, 0.5 * g_y, g_y):
+        c = c_of(gm)
+        assert np.all(LAW.in_elastic_range(g, c))
+        for f in ("force", "radius", "energy"):
+            assert np.array_equal(getattr(LAW, f)(g, c), getattr(hz, f)(g, c)), (f, gm)
+    assert not np.any(LAW.in_elastic_range(np.array([g_y, 1.5 * g_y]), c_of()))
+    assert not np.any(LAW.in_elastic_range(0.5 * g_y, c_of(1.01 * g_y)))  # set contact: R_p > R*
+    assert not np.any(hz.in_elastic_range(g, c_of()))  # a law without an elastic range: never
+
+
+def _elastic_tn(n=12, **load):
+    mat = {"E": 193e9, "nu": 0.29, "k": 16.2, "alpha": 17.3e-6, "p_y": 5e10}
+    return {"chain": {"n": n, "radius": 1e-3, "material": mat},
+            "load": dict({"strain": 0.004, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e7}, **load)}
+
+
+@pytest.mark.parametrize("n", [12, 500])
+def test_elastic_tn_scene_takes_the_elastic_route(n, monkeypatch):
+    """A TN scene below yield everywhere is solved as the Hertz scene (state identical to the bit: the same
+    fast path ran), verified once, and agrees with the plastic route forced on it."""
+    data = _elastic_tn(n)
+    legs = []
+    leg = paths._Follower.leg
+    monkeypatch.setattr(paths._Follower, "leg", lambda self, *a: legs.append(a) or leg(self, *a))
+    checks = []  # the state is verified once, by the elastic method (its verdict is this law's too)
+    check = paths.check
+    monkeypatch.setattr(paths, "check", lambda *a: checks.append(a) or check(*a))
+    hz = thermoopt.solve(Scene.from_dict(data))
+    fast = thermoopt.solve(Scene.from_dict({**data, "model": {"contact": "thornton-ning"}}))
+    assert all(np.array_equal(a, b) for a, b in zip(fast.state, hz.state))
+    assert fast.force == hz.force and fast.heat == hz.heat and fast.path == [] and legs == [] and checks == []
+    # the plastic route (the elastic range switched off) follows the load and finds the same state
+    monkeypatch.setattr(type(LAW), "in_elastic_range", lambda self, g, c: 0 * g > 0)
+    slow = thermoopt.solve(Scene.from_dict({**data, "model": {"contact": "thornton-ning"}}))
+    assert len(legs) == 1
+    assert slow.force == pytest.approx(hz.force, rel=1e-9) and slow.heat == pytest.approx(hz.heat, rel=1e-9)
+
+
+def test_tn_scene_past_yield_takes_the_plastic_route():
+    # p_y low enough that the wall contacts yield at this strain: the answer is not Hertz's
+    data = _elastic_tn(12)
+    data["chain"]["material"] = dict(data["chain"]["material"], p_y=2e9)
+    hz = thermoopt.solve(Scene.from_dict(data))
+    pl = thermoopt.solve(Scene.from_dict({**data, "model": {"contact": "thornton-ning"}}))
+    assert pl.force < 0.99 * hz.force
+
+
+def test_parameters_for_the_elastic_range_are_the_hertz_scenes():
+    """chain.for_law derives what chain.parameters gives for the Hertz scene (the elastic route's P)."""
+    from thermoopt import chain
+
+    data = _elastic_tn(5)
+    tn_scene = Scene.from_dict({**data, "model": {"contact": "thornton-ning"}})
+    hz_scene = Scene.from_dict(data)
+    hz = contacts.get("hertz")
+    P = chain.for_law(chain.parameters(tn_scene, chain.scales_for(tn_scene)), hz, chain.force_scale(tn_scene, hz))
+    Q = chain.parameters(hz_scene, chain.scales_for(hz_scene))
+    assert set(P) - {"_materials"} == set(Q) and "p_y" not in P and "gamma_max" not in P
+    for k in Q:
+        assert np.array_equal(P[k], Q[k]) if isinstance(Q[k], np.ndarray) else P[k] == Q[k], k
+    mp, mq = chain.material_constants(P), chain.material_constants(Q)
+    assert set(mp) == set(mq) and all(np.array_equal(mp[k], mq[k]) for k in mq)

@@ -124,12 +124,20 @@ def material_constants(P) -> dict:
     half = _cat(0.5 * ones[0], ones[1:-1], 0.5 * ones[-1])
     out = {"E_star": E_star, "k_star": laws.harmonic_conductivity(k_l, k_r), "half": half,
            "X": reference_centres(P["radius"]), "L0": 2 * (ca.sum1(P["radius"]) if symbolic else np.sum(P["radius"], axis=0))}
-    for f in fields:  # a wall contact is the particle and its ghost: the particle's own value
+    out.update(contact_fields(P, law))
+    if not symbolic and isinstance(P, dict):
+        P["_materials"] = (arrays, out)
+    return out
+
+
+def contact_fields(P, law) -> dict:
+    """Per-contact values of the law's material fields (e.g. p_y, Pa): a pair takes ``law.pair_value``
+    of its two particles', a wall contact its particle's own (the ghost is the same material)."""
+    out = {}
+    for f in law.material_fields:
         v = P[f]
         l, r = _lr(v)
         out[f] = _cat(v[0], law.pair_value(f, l, r), v[-1])
-    if not symbolic and isinstance(P, dict):
-        P["_materials"] = (arrays, out)
     return out
 
 
@@ -224,19 +232,30 @@ class Scales:
     T_s: float
 
 
-def scales_for(scene) -> Scales:
+def _strain_scale(scene) -> tuple[float, float]:
+    """(mean radius (m), expected effective strain): the affine compression plus the mean thermal growth."""
     Rm = float(np.mean(scene.radius))
-    T_s = max(abs(scene.dT), 1.0)
     theta = 0.5 * (scene.t_cold + scene.t_hot) - scene.t_ref
-    eps_s = max(scene.strain + float(np.mean(scene.alpha)) * theta, scene.strain)
-    gamma_s = 2 * Rm * eps_s
+    return Rm, max(scene.strain + float(np.mean(scene.alpha)) * theta, scene.strain)
+
+
+def force_scale(scene, law=None) -> float:
+    """F_s (N): the force of ``law`` (default the scene's) at the affine overlap of a wall contact on
+    first loading. It only sets units; ``law`` lets a scene be solved with its law's elastic range."""
+    Rm, eps_s = _strain_scale(scene)
     Eg = float(np.mean(laws.ghost_modulus(scene.E, scene.nu)))
-    # the scale is the law's force of the affine overlap on first loading (it only sets units)
-    law = contacts.get(getattr(scene, "contact", contacts.DEFAULT))
+    law = contacts.get(getattr(scene, "contact", contacts.DEFAULT)) if law is None else law
     c = {"E_star": Eg, "R_star": Rm / 2}
     c.update({f: float(np.min(getattr(scene, f))) for f in law.material_fields})
     c.update({h: 0.0 for h in law.history})
-    F_s = float(law.force(gamma_s, c))
+    return float(law.force(2 * Rm * eps_s, c))
+
+
+def scales_for(scene) -> Scales:
+    Rm, eps_s = _strain_scale(scene)
+    T_s = max(abs(scene.dT), 1.0)
+    gamma_s = 2 * Rm * eps_s
+    F_s = force_scale(scene)
     a = np.sqrt(gamma_s * scene.radius / 2)
     k = scene.k
     resist = 1 / float(laws.wall_conductance(a[0], k[0], scene.h_cold)) if scene.h_cold > 0 else math.inf
@@ -265,6 +284,23 @@ def parameters(scene, sc: Scales) -> dict:
     if tables:  # temperature-dependent properties: part of the structure, not of the vector
         P["tables"] = dict(tables)
     return P
+
+
+def for_law(P: dict, law, F_s: float) -> dict:
+    """``P`` as the parameters of the same scene under another contact law ``law`` with force scale
+    ``F_s`` (N): what ``parameters`` gives for that scene, derived instead of rebuilt. The fields,
+    history and field tables of P's law that ``law`` lacks are dropped; the material constants
+    (computed once here) are shared, so neither parameter set recomputes them."""
+    own = set(law_arrays(law_of(P))[0] + law_arrays(law_of(P))[1]) - set(law_arrays(law)[0] + law_arrays(law)[1])
+    mc = material_constants(P)
+    out = {k: v for k, v in P.items() if k not in own and k not in ("_materials", "tables")}
+    out.update(law=law, F_s=F_s)
+    tables = {f: per for f, per in P.get("tables", {}).items() if f not in own}
+    if tables:
+        out["tables"] = tables
+    arrays = (P["radius"], P["E"], P["nu"], P["k"]) + tuple(P[f] for f in law.material_fields)
+    out["_materials"] = (arrays, {k: v for k, v in mc.items() if k not in own})
+    return out
 
 
 def used_tables(scene) -> tuple:

@@ -33,6 +33,7 @@ costs under the elastic law.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -168,8 +169,8 @@ class _Follower:
         return bool(np.any(self.law.yielded(s.gamma, s.c["law_constants"])))
 
     def dissipated(self, s: _State) -> float:
-        if not self.law.history:
-            return 0.0
+        if not self.law.history or self.history_elastic(s):
+            return 0.0  # exactly what the law gives below yield (loading work = elastic energy)
         mc = chain.material_constants(s.P)
         c = s.c["law_constants"]  # the history accepted from s, not the one s was solved with
         return float(np.sum(mc["half"] * self.law.dissipation(self.history[self.law.history[0]], c)))
@@ -187,6 +188,10 @@ class _Follower:
             if self.law.history:
                 start, first = (0.0, sc.t_ref, sc.t_ref), 0
                 elastic = self.elastic_first_load(loads[0])
+                if elastic is not None and len(loads) == 1:
+                    # no path entries: the [load] state is the answer, and its own summary is not reported
+                    # (result.path lists path entries only), so the history and entry bookkeeping is skipped
+                    return elastic.attempt, elastic.verdict, elastic.P, []
                 if elastic is not None:
                     self.entry_begin(0, loads[0])
                     self.accept(elastic)
@@ -211,28 +216,52 @@ class _Follower:
         return s.attempt, s.verdict, s.P, self.entries[1:]
 
     def elastic_first_load(self, load: tuple) -> _State | None:
-        """The [load] state solved with the law's elastic range (Hertz) and its fast paths, if no contact
-        of it has yielded; else None (the plastic path is followed)."""
+        """The [load] state solved with the law's elastic range (Hertz) and its fast paths, if every contact
+        of it is in that range (``ContactLaw.in_elastic_range``); else None (the plastic path is followed)."""
         if self.law.elastic_range is None:
             return None
-        sc = self.scene
-        cached = sc.__dict__.get("_elastic_range")
-        if cached is None:
-            el = sc.replace({"model.contact": self.law.elastic_range})
-            cached = (el, chain.parameters(el, chain.scales_for(el)))
-            object.__setattr__(sc, "_elastic_range", cached)
-        el, P_el = cached
+        el, P_el = self.elastic_scene()
         try:
             a = methods.run(self.method, el, P_el, dict(self.opts))
         except NoEquilibrium:
             return None
-        P = self.params(load)
-        verdict = check(a.w, a.T, P, self.tol)  # under this law, with its scales
-        c = verdict.contacts
-        if not verdict.ok or np.any(self.law.yielded(c["gamma"], c["law_constants"])):
+        v = a.verified or check(a.w, a.T, P_el, self.tol)
+        if not v.ok:
             return None
+        # the reference state's history, at the scene's load: the scene's own parameters (whose cached
+        # material constants are then reused from solve to solve)
+        P = self.P0
+        ce = v.contacts
+        # the law's constants at this state: E*, R* as the elastic law had them, its fields (at each
+        # particle's temperature where tabulated) and the reference state's history
+        fields = chain.contact_fields(chain.at_temperature(P, a.T), self.law)
+        c = chain.law_constants(P, fields, ce["E_star"], ce["R_star"])
+        if not np.all(self.law.in_elastic_range(ce["gamma"], c)):
+            return None
+        # In its elastic range the law's force, radius, energy and open test are the elastic law's bit for
+        # bit, so the elastic verdict is this law's verdict of the same state: only the law's constants (which
+        # the history update and the yield report read) are this law's. No second verification is needed.
+        verdict = dataclasses.replace(v, contacts=dict(ce, law_constants=c))
         a.verified = verdict
-        return _State(1.0, P, a, verdict, c)
+        return _State(1.0, P, a, verdict, verdict.contacts)
+
+    def elastic_scene(self):
+        """(scene, parameters) of this scene under its law's elastic range, made once per scene object.
+
+        Both are derived, not rebuilt (rebuilding cost a third of a short chain's solve):
+        ``dataclasses.replace`` of the frozen Scene skips the re-validation of ``Scene.replace``, and
+        ``chain.for_law`` drops the law's fields and history from the parameters and shares their
+        material constants. The copy only goes to ``methods.run``, which reads ``contact`` (through
+        ``model_of``) and the arrays; its path is dropped (the first load is one state).
+        """
+        sc = self.scene
+        cached = sc.__dict__.get("_elastic_range")
+        if cached is None:
+            law = contacts.get(self.law.elastic_range)
+            cached = (dataclasses.replace(sc, contact=law.name, load_path=()),
+                      chain.for_law(self.P0, law, chain.force_scale(sc, law)))
+            object.__setattr__(sc, "_elastic_range", cached)
+        return cached
 
     def entry_begin(self, i: int, load: tuple) -> None:
         self.entries.append(PathEntry(index=i, strain=load[0], t_cold=load[1], t_hot=load[2]))
@@ -309,12 +338,14 @@ class _Follower:
                 # loose there, and nothing yielded before: no history to get wrong
         return out
 
-    def history_elastic(self) -> bool:
-        """True while no contact's largest overlap so far is beyond its yield overlap."""
-        if self.last is None or not self.law.history:
+    def history_elastic(self, s: _State | None = None) -> bool:
+        """True while no contact's largest overlap so far is beyond its yield overlap (judged with the
+        constants of state ``s``, default the last accepted one)."""
+        s = self.last if s is None else s
+        if s is None or not self.law.history:
             return True
         H = self.history[self.law.history[0]]
-        return not bool(np.any(self.law.yielded(H, self.last.c["law_constants"])))
+        return not bool(np.any(self.law.yielded(H, s.c["law_constants"])))
 
     def turn(self, at, lam: float, end_lam: float, samples: list[_State], end: _State) -> float | None:
         """The fraction of the leg where a contact turns from plastic loading to unloading inside the

@@ -102,6 +102,12 @@ class ContactLaw:
         """True where a contact at overlap ``gamma`` has left the elastic range (never, for an elastic law)."""
         return 0 * gamma > 0
 
+    def in_elastic_range(self, gamma, c: ContactConstants):
+        """True where a contact at overlap ``gamma`` (m), with the history in ``c``, is exactly the
+        ``elastic_range`` law: same force, radius and energy, and a history that this state leaves
+        as it found it. Never, for a law without an elastic range (numpy only: a routing test)."""
+        return 0 * gamma > 0
+
     def pair_value(self, field: str, left, right):
         """A material field (one of ``material_fields``) of a contact of two materials with these values.
 

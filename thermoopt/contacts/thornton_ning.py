@@ -154,6 +154,13 @@ class ThorntonNing(ContactLaw):
         """True where the overlap is at or below the plastic overlap gamma_p: no force, no contact area."""
         return gamma <= _Branches(c).g_p
 
+    def in_elastic_range(self, gamma, c: ContactConstants):
+        """True where gamma < gamma_y and gamma_max <= gamma_y: there G = gamma_y, so s = 1, R_p = R*
+        and gamma_p = 0 exactly, and force, radius and energy are Hertz's bit for bit (the loading line
+        starts at gamma >= G); gamma_max stays at or below gamma_y after the state."""
+        g_y = yield_overlap(c["E_star"], c["R_star"], c["p_y"])
+        return (gamma < g_y) & (c["gamma_max"] <= g_y)
+
     def yielded(self, gamma, c: ContactConstants):
         """True where a contact at overlap ``gamma`` has passed its yield overlap."""
         return gamma > yield_overlap(c["E_star"], c["R_star"], c["p_y"])
