@@ -354,3 +354,94 @@ def test_sweep_of_a_table_scene_solves_each_point_with_its_tables():
     assert all(bool(c) for c in rows["converged"])
     for t_hot, h in zip((500.0, 700.0), heat):
         assert h == pytest.approx(thermoopt.solve(s.replace({"load.t_hot": t_hot})).heat, rel=1e-9)
+
+
+# ------------------------------------------------------------------ one entry of a table
+def _k_scene(k_tab, n=6, **load):
+    return scene({"E": E_TAB, "nu": 0.3, "k": k_tab, "alpha": A_TAB}, n=n, load=dict({"h_wall": 2e5}, **load))
+
+
+@pytest.mark.parametrize("knot, value", [(400.0, 19.0), (250.0, 9.5)])
+def test_fit_recovers_one_entry_of_a_conductivity_table(knot, value):
+    """Synthetic temperatures of a chain whose k table differs from the start's in one entry: the fit of
+    k@T finds that entry (the others untouched, the fitted scene carrying the new table)."""
+    from thermoopt import inverse
+
+    truth_tab = [[t, value if t == knot else v] for t, v in K_TAB]
+    r = thermoopt.solve(_k_scene(truth_tab))
+    data = {"particle": list(range(1, 7)), "T": [float(x) for x in r.T]}
+    fit = inverse.fit(_k_scene(K_TAB), data, [f"k@{knot:g}"])
+    assert fit.params[f"k@{knot:g}"] == pytest.approx(value, rel=1e-6)
+    tab = dict(fit.scene.tables)["k"][0][0]
+    assert tab.t == tuple(t for t, _ in K_TAB)
+    assert tab.v == pytest.approx([v for _, v in truth_tab], rel=1e-6)
+    assert fit.result.heat == pytest.approx(r.heat, rel=1e-6)
+
+
+def test_fit_of_a_table_entry_per_material_with_a_scale():
+    """k:NAME@T in a mixed chain, fitted together with h_wall: both recovered."""
+    from thermoopt import inverse
+
+    other = {"name": "plain", "E": 150e9, "nu": 0.3, "k": 20.0, "alpha": 16e-6}
+
+    def sc(k_tab, h):
+        mats = [{"name": "tab", "E": E_TAB, "nu": 0.3, "k": k_tab, "alpha": A_TAB}, other] * 4
+        return scene(mats, n=8, load={"h_wall": h})
+
+    truth_tab = [[250.0, 12.0], [400.0, 13.0], [700.0, 24.0]]
+    r = thermoopt.solve(sc(truth_tab, 3e5))
+    data = {"particle": list(range(1, 9)), "T": [float(x) for x in r.T]}
+    fit = inverse.fit(sc(K_TAB, 1e5), data, ["k:tab@400", "h_wall"])
+    assert fit.params["k:tab@400"] == pytest.approx(13.0, rel=1e-5)
+    assert fit.params["h_wall"] == pytest.approx(3e5, rel=1e-5)
+
+
+def test_table_entry_derivative_is_exact():
+    """The knot correction a fit moves is exact: the model at a correction d has the equilibrium of the
+    scene whose table holds entry + d."""
+    from thermoopt import chain, verify
+    from thermoopt.inverse.parameters import parameter_mapping, parse_free, base_parameters
+
+    start = _k_scene(K_TAB)
+    free = parse_free(start, ["k@400"])
+    base = base_parameters(start, free)
+    P = parameter_mapping(base, free, [17.5])
+    moved = thermoopt.solve(_k_scene([[250.0, 12.0], [400.0, 17.5], [700.0, 24.0]]), tol=1e-12)
+    v = verify.check(*moved.state, P, 1e-10)  # the other scene's equilibrium is this P's
+    assert v.ok, v.reason
+    (sl,) = [sl for (f, _), sl in chain.knot_slices(P["tables"]).items() if f == "k"]
+    assert P[chain.KNOTS][sl].tolist() == [0.0, 1.5, 0.0]
+    assert np.count_nonzero(chain.parameter_vector(P)[-chain.knot_count(P["tables"]):]) == 1
+    # and the unmoved P is not at that equilibrium (the check can fail)
+    assert not verify.check(*moved.state, base, 1e-10).ok
+
+
+@pytest.mark.parametrize("name, text", [("k@450", "no knot at 450 K .knots: 250, 400, 700"),
+                                        ("k[2]@400", "belongs to a material's table"),
+                                        ("nu@300", "nu is not tabulated"),
+                                        ("k@hot", "not a temperature"),
+                                        ("k:steel@400", "no particle of material")])
+def test_bad_table_entry_names(name, text):
+    from thermoopt.inverse.parameters import parse_free
+
+    with pytest.raises(InvalidScene, match=text) as e:
+        parse_free(_k_scene(K_TAB), [name])
+    assert "\n" not in str(e.value)
+
+
+def test_sensitivity_to_one_table_entry_matches_central_differences():
+    r = thermoopt.solve(_k_scene(K_TAB), tol=1e-12)
+    h = 1e-4
+    for knot in (250.0, 400.0):
+        def moved(d):
+            return thermoopt.solve(_k_scene([[t, v + d if t == knot else v] for t, v in K_TAB]), tol=1e-12)
+
+        for q in ("heat", "force"):
+            fd = (getattr(moved(h), q) - getattr(moved(-h), q)) / (2 * h)
+            dq = sensitivity(r, q, f"chain.k@{knot:g}")
+            assert dq == pytest.approx(fd, rel=1e-5, abs=1e-9 * abs(getattr(r, q)))
+    assert sensitivity(r, "heat", "chain.k@400") > 0
+    with pytest.raises(InvalidScene, match="no knot at 300 K"):
+        sensitivity(r, "heat", "chain.k@300")
+    with pytest.raises(InvalidScene, match="table entry is chain.X@T"):
+        sensitivity(r, "heat", "load.t_hot@400")

@@ -80,7 +80,7 @@ def take(P: dict, idx) -> dict:
             continue
         if name in per_item:
             out[name] = v if v.shape[1] == 1 else v[:, idx]
-        elif np.ndim(v) == 0:
+        elif np.ndim(v) == 0 or name == chain.KNOTS:  # a table's knot corrections: one set for the batch
             out[name] = v
         else:
             out[name] = v[idx]
@@ -262,6 +262,9 @@ def parameter_matrix(P: dict) -> np.ndarray:
         rows.append(np.broadcast_to(P[a], (n, B)))
     for h in history:  # one value per contact
         rows.append(np.broadcast_to(P[h], (n + 1, B)))
+    if P.get("tables"):  # the knot corrections of the tables, shared by the batch
+        d = np.asarray(P.get(chain.KNOTS, np.zeros(chain.knot_count(P["tables"]))), dtype=float)
+        rows.append(np.broadcast_to(d.reshape(len(d), -1), (len(d), B)))
     return np.ascontiguousarray(np.concatenate(rows, axis=0))
 
 

@@ -83,7 +83,8 @@ def thermal_growth(P, T):
     tabulated alpha from t_ref to T."""
     tabs = P.get("tables")
     if tabs and "alpha" in tabs:
-        return P["radius"] * properties.per_particle_growth(tabs["alpha"], P["alpha"], T, P["t_ref"])
+        return P["radius"] * properties.per_particle_growth(tabs["alpha"], P["alpha"], T, P["t_ref"],
+                                                            knot_corrections(P, "alpha"))
     return P["radius"] * P["alpha"] * (T - P["t_ref"])
 
 
@@ -96,8 +97,48 @@ def at_temperature(P, T):
     Pt = {key: v for key, v in P.items() if key != "_materials"}
     for f, per in tabs.items():
         if f != "alpha":  # alpha enters through its integral (thermal_growth)
-            Pt[f] = properties.per_particle(per, P[f], T)
+            Pt[f] = properties.per_particle(per, P[f], T, knot_corrections(P, f))
     return Pt
+
+
+#: The parameter key of the per-knot corrections of a structure's tables (0: each table as the scene gives it).
+KNOTS = "knots"
+
+
+def table_knots(tables) -> tuple:
+    """((field, Table), ...): the distinct tables of a structure (``tables`` as in ``P["tables"]`` or
+    ``used_tables``), in order. Their knots follow the constant layout at the end of the parameter
+    vector, one correction per knot, so one entry of a table is a parameter (a fit or a sensitivity
+    moves it) while the tables stay structure."""
+    items = tables.items() if isinstance(tables, dict) else tables
+    out = []
+    for f, per in items:
+        for e in per:
+            if e is not None and (f, e[0]) not in out:
+                out.append((f, e[0]))
+    return tuple(out)
+
+
+def knot_slices(tables) -> dict:
+    """{(field, Table): slice of ``P[KNOTS]``} for the distinct tables of a structure."""
+    out, off = {}, 0
+    for key in table_knots(tables):
+        out[key] = slice(off, off + len(key[1].t))
+        off += len(key[1].t)
+    return out
+
+
+def knot_count(tables) -> int:
+    """Number of knot corrections (parameter entries) of a structure's tables."""
+    return sum(len(t.t) for _, t in table_knots(tables))
+
+
+def knot_corrections(P, field: str) -> dict | None:
+    """{Table: its per-knot corrections} for the tables of ``field`` (None where P carries none)."""
+    d = P.get(KNOTS)
+    if d is None:
+        return None
+    return {t: d[sl] for (f, t), sl in knot_slices(P["tables"]).items() if f == field}
 
 
 def material_constants(P) -> dict:
@@ -281,8 +322,9 @@ def parameters(scene, sc: Scales) -> dict:
     for name in history:  # the reference state: nothing has been loaded yet
         P[name] = np.zeros(scene.n + 1)
     tables = used_tables(scene)
-    if tables:  # temperature-dependent properties: part of the structure, not of the vector
+    if tables:  # temperature-dependent properties: part of the structure; their knot corrections are parameters
         P["tables"] = dict(tables)
+        P[KNOTS] = np.zeros(knot_count(tables))
     return P
 
 
@@ -296,8 +338,12 @@ def for_law(P: dict, law, F_s: float) -> dict:
     out = {k: v for k, v in P.items() if k not in own and k not in ("_materials", "tables")}
     out.update(law=law, F_s=F_s)
     tables = {f: per for f, per in P.get("tables", {}).items() if f not in own}
+    out.pop(KNOTS, None)
     if tables:
         out["tables"] = tables
+        old = knot_slices(P["tables"])
+        d = P.get(KNOTS, np.zeros(knot_count(P["tables"])))
+        out[KNOTS] = np.concatenate([np.asarray(d[old[key]], dtype=float) for key in table_knots(tables)])
     arrays = (P["radius"], P["E"], P["nu"], P["k"]) + tuple(P[f] for f in law.material_fields)
     out["_materials"] = (arrays, {k: v for k, v in mc.items() if k not in own})
     return out
@@ -314,7 +360,8 @@ def parameter_vector(P: dict) -> np.ndarray:
     """Flatten ``P`` in the layout of the CasADi parameter vector (inf walls as 0: unused)."""
     head = [0.0 if math.isinf(P[s]) else float(P[s]) for s in SCALARS]
     fields, history = law_arrays(law_of(P))
-    return np.concatenate([head] + [np.asarray(P[a], dtype=float) for a in ARRAYS + fields + history])
+    knots = [np.asarray(P.get(KNOTS, np.zeros(knot_count(P["tables"]))), dtype=float)] if P.get("tables") else []
+    return np.concatenate([head] + [np.asarray(P[a], dtype=float) for a in ARRAYS + fields + history] + knots)
 
 
 def unpack(p, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT, tables: tuple = ()) -> dict:
@@ -336,13 +383,15 @@ def unpack(p, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT, t
     for name in history:
         P[name] = p[off: off + n + 1]
         off += n + 1
+    if tables:
+        P[KNOTS] = p[off: off + knot_count(tables)]
     return P
 
 
-def parameter_count(n: int, law=contacts.DEFAULT) -> int:
-    """Length of the parameter vector of a chain of ``n`` particles under ``law``."""
+def parameter_count(n: int, law=contacts.DEFAULT, tables: tuple = ()) -> int:
+    """Length of the parameter vector of a chain of ``n`` particles under ``law`` with ``tables``."""
     fields, history = law_arrays(law)
-    return len(SCALARS) + (len(ARRAYS) + len(fields)) * n + len(history) * (n + 1)
+    return len(SCALARS) + (len(ARRAYS) + len(fields)) * n + len(history) * (n + 1) + knot_count(tables)
 
 
 def split(z, P):

@@ -100,6 +100,14 @@ class Table:
         """The integral of the table from t_a to T."""
         return self.antiderivative(T) - self.antiderivative(t_a)
 
+    def hat(self, j: int) -> "Table":
+        """The table's j-th hat function: 1 at knot j, 0 at the others (what a change of entry j adds)."""
+        return Table(self.t, tuple(1.0 if i == j else 0.0 for i in range(len(self.t))))
+
+    def with_entry(self, j: int, value: float) -> "Table":
+        """The table with entry j's value replaced (a fitted entry written back)."""
+        return Table(self.t, tuple(float(value) if i == j else x for i, x in enumerate(self.v)))
+
     def to_list(self) -> list[list[float]]:
         return [[a, b] for a, b in zip(self.t, self.v)]
 
@@ -157,38 +165,56 @@ def _grouped(entries: tuple, f):
     return ca.vertcat(*parts)[inv]
 
 
-def per_particle(entries: tuple, base, T):
+def _corrected(tab: Table, d, how):
+    """``how(table)`` (its value or integral at some T) plus ``sum_j d_j how(hat_j)``: the table with
+    per-knot corrections ``d`` added to its values (``d`` None: the table as given). Exact, since both
+    are linear in the table's values; numeric corrections that are 0 add nothing."""
+    out = how(tab)
+    if d is None:
+        return out
+    for j in range(len(tab.t)):
+        dj = d[j]
+        if _symbolic(dj) or dj != 0:
+            out = out + dj * how(tab.hat(j))
+    return out
+
+
+def per_particle(entries: tuple, base, T, corrections: dict | None = None):
     """Each particle's property at its own temperature.
 
     ``entries[i]`` is None (a constant: ``base[i]``) or ``(table, ref)``, ``ref`` the table's value at the
     scene's t_ref; the value is then ``base[i] / ref * table(T[i])``: the table itself where the parameter
     slot ``base[i]`` holds its t_ref value (as a scene sets it), the table scaled where a fit or a
-    sensitivity moves that slot.
+    sensitivity moves that slot. ``corrections`` maps a table to per-knot changes of its values (the
+    parameters a fit of one entry moves; see ``chain.knot_slices``).
     """
+    corr = corrections or {}
     if _symbolic(T, base):
         return _grouped(entries, lambda e, idx: base[idx] if e is None
-                        else base[idx] * (e[0].value(T[idx]) / e[1]))
+                        else base[idx] * (_corrected(e[0], corr.get(e[0]), lambda t: t.value(T[idx])) / e[1]))
     T = np.asarray(T, dtype=float)
     base = np.asarray(base, dtype=float)
     out = np.array(np.broadcast_to(base, T.shape), dtype=float)
     for e in set(e for e in entries if e is not None):
         idx = np.array([x == e for x in entries])
         tab, ref = e
-        out[idx] = base[idx] * (tab.value(T[idx]) / ref)
+        out[idx] = base[idx] * (_corrected(tab, corr.get(tab), lambda t: t.value(T[idx])) / ref)
     return out
 
 
-def per_particle_growth(entries: tuple, alpha, T, t_ref):
+def per_particle_growth(entries: tuple, alpha, T, t_ref, corrections: dict | None = None):
     """The thermal strain R / R_ref - 1 per particle: alpha (T - t_ref), or the integral of alpha's table
-    from t_ref to T (scaled by ``alpha[i] / ref`` as in ``per_particle``)."""
+    from t_ref to T (scaled by ``alpha[i] / ref`` and corrected as in ``per_particle``)."""
+    corr = corrections or {}
     if _symbolic(T, alpha, t_ref):
         return _grouped(entries, lambda e, idx: alpha[idx] * (T[idx] - t_ref) if e is None
-                        else alpha[idx] * (e[0].integral(t_ref, T[idx]) / e[1]))
+                        else alpha[idx] * (_corrected(e[0], corr.get(e[0]),
+                                                      lambda t: t.integral(t_ref, T[idx])) / e[1]))
     T = np.asarray(T, dtype=float)
     alpha = np.asarray(alpha, dtype=float)
     out = alpha * (T - t_ref)
     for e in set(e for e in entries if e is not None):
         idx = np.array([x == e for x in entries])
         tab, ref = e
-        out[idx] = alpha[idx] * (tab.integral(t_ref, T[idx]) / ref)
+        out[idx] = alpha[idx] * (_corrected(tab, corr.get(tab), lambda t: t.integral(t_ref, T[idx])) / ref)
     return out

@@ -47,13 +47,27 @@ def parameter_columns(name: str, n: int, perfect: tuple[bool, bool], law: str = 
                        "(or chain.X[m] for particle m)", key=name)
 
 
+def table_entry_columns(scene, name: str, n_p: int) -> list[int]:
+    """The column of ``chain.X@T`` (or ``chain.X:NAME@T``): the correction of the entry at knot T (K) of
+    X's table, the last entries of the parameter vector (``chain.KNOTS``); resolved as a fit's name."""
+    from .inverse.parameters import _NAME_RE, _knot_target
+
+    m = _NAME_RE.match(name.strip())
+    if not m or m.group(4) is None or m.group(1) not in chain.ARRAYS + chain.law_arrays(scene.contact)[0]:
+        raise InvalidScene(f"unknown sensitivity parameter {name!r}; a table entry is chain.X@T or chain.X:NAME@T "
+                           f"with X one of {', '.join(chain.ARRAYS + chain.law_arrays(scene.contact)[0])}", key=name)
+    (k,), _ = _knot_target(scene, m.group(1), m.group(2), m.group(3), m.group(4), name)
+    return [n_p - chain.knot_count(chain.used_tables(scene)) + k]
+
+
 def sensitivity(result, quantity: str, parameter: str):
     """d(quantity)/d(parameter) at the equilibrium of ``result``.
 
     ``quantity``: force, heat, stress, k_eff (a float) or x, T, R, u, u_nd,
     overlap, contact_radius, contact_force, contact_heat (an array).
-    ``parameter``: one of ``PARAMETERS`` or ``chain.X[m]``. Units: those of
-    the quantity per unit of the parameter (e.g. N/K for force/t_hot).
+    ``parameter``: one of ``PARAMETERS``, ``chain.X[m]``, or ``chain.X@T`` / ``chain.X:NAME@T`` (the
+    entry at knot T (K) of X's table, the other entries held). Units: those of the quantity per unit
+    of the parameter (e.g. N/K for force/t_hot; W per W/(m K) for heat/chain.k@400).
     """
     return sensitivities(result, [quantity], [parameter])[quantity][parameter]
 
@@ -73,7 +87,8 @@ def sensitivities(result, quantities, parameters) -> dict:
     z = chain.join(w, T, P)
     p = chain.parameter_vector(P)
     rp, dq = casadi_system.directional_functions(sys)
-    cols = {name: parameter_columns(name, n, perfect, law) for name in parameters}
+    cols = {name: table_entry_columns(scene, name, len(p)) if "@" in name else parameter_columns(name, n, perfect, law)
+            for name in parameters}
     lin = implicit.Linearisation(sys.jac_z(z, p))
     slices = casadi_system.quantity_slices(n)
     out = {q: {} for q in quantities}

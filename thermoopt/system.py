@@ -29,7 +29,7 @@ class ChainSystem:
 
     def __init__(self, n: int, perfect: tuple[bool, bool], law: str = "hertz", tables: tuple = ()):
         self.n, self.perfect, self.law, self.tables = n, perfect, law, tables
-        self.n_p = chain.parameter_count(n, law)
+        self.n_p = chain.parameter_count(n, law, tables)
         Sym = ca.SX if n <= SX_LIMIT else ca.MX
         z = Sym.sym("z", 2 * n)
         p = Sym.sym("p", self.n_p)

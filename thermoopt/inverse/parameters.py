@@ -27,7 +27,7 @@ from ..scene import Scene, nearest
 FREE_NAMES = ("h_wall", "h_cold", "h_hot", "alpha", "E", "k", "nu", "p_y", "t_ref", "strain")
 assert set(FREE_NAMES) == set(registry.fit_names()), "every fit name of the registry is listed once"
 _ARRAY_FIELDS = tuple(n for n in FREE_NAMES if registry.BY_FIT_NAME[n].per_particle)
-_NAME_RE = re.compile(r"^(?:load\.|chain\.)?(\w+)(?::(.+)|\[(\d+)\])?$")
+_NAME_RE = re.compile(r"^(?:load\.|chain\.)?(\w+)(?::([^@]+)|\[(\d+)\])?(?:@(.+))?$")
 
 
 @dataclass(frozen=True)
@@ -67,8 +67,8 @@ class FreeParameter:
 
 
 def entry_of(name: str) -> registry.Parameter:
-    """The registry entry of a free parameter's name: ``alpha:SS304`` and ``alpha[3]`` -> chain.alpha."""
-    return registry.BY_FIT_NAME[re.split(r"[:\[]", name)[0]]
+    """The registry entry of a free parameter's name: ``alpha:SS304``, ``alpha[3]``, ``k@500`` -> chain.alpha, k."""
+    return registry.BY_FIT_NAME[re.split(r"[:\[@]", name)[0]]
 
 
 def parse_free(scene: Scene, names: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = None
@@ -91,14 +91,17 @@ def parse_free(scene: Scene, names: Sequence[str], bounds: Mapping[str, Sequence
             raise InvalidScene(f"unknown free parameter {raw!r}" + (f"; did you mean '{hint}'?" if hint else "")
                                + f" (allowed: {', '.join(FREE_NAMES)}; per material 'alpha:NAME', per particle "
                                  "'alpha[m]', for alpha, E, k, nu)", key="free")
-        material, particle = m.group(2), m.group(3)
+        material, particle, knot = m.group(2), m.group(3), m.group(4)
         if base not in ("h_wall", "h_cold", "h_hot", "t_ref", "strain") and base not in chain.ARRAYS \
                 and base not in chain.law_arrays(scene.contact)[0]:
             raise InvalidScene(f"free parameter {raw!r}: {base} does not enter the model.contact = "
                                f"{scene.contact!r} law (p_y is the thornton-ning law's)", key="free")
         entry = registry.BY_FIT_NAME[base]
         kind = entry.kind
-        if not entry.per_particle:
+        if knot is not None:
+            fld = chain.KNOTS
+            targets, name = _knot_target(scene, base, material, particle, knot, raw)
+        elif not entry.per_particle:
             if material or particle:
                 raise InvalidScene(f"free parameter {raw!r}: only {', '.join(_ARRAY_FIELDS[:-1])} and "
                                    f"{_ARRAY_FIELDS[-1]} take a material or particle selector", key="free")
@@ -119,7 +122,7 @@ def parse_free(scene: Scene, names: Sequence[str], bounds: Mapping[str, Sequence
         for e in entries:
             if e in used:
                 raise InvalidScene(f"free parameters {used[e]!r} and {name!r} both set "
-                                   f"{e[0] if e[1] is None else f'{e[0]} of particle {e[1] + 1}'}; "
+                                   f"{e[0] if e[1] is None else f'{e[0]} of particle {e[1] + 1}' if fld != chain.KNOTS else 'one entry of a table'}; "
                                    "give each quantity once", key="free")
             used[e] = name
         lo, hi = entry.bounds
@@ -136,6 +139,49 @@ def parse_free(scene: Scene, names: Sequence[str], bounds: Mapping[str, Sequence
         raise InvalidScene(f"bounds given for {', '.join(map(repr, bounds))}, which is not a free parameter "
                            f"(free: {', '.join(p.name for p in out)})", key="bounds")
     return out
+
+
+def _knot_target(scene: Scene, base: str, material: str | None, particle: str | None, knot: str, raw
+                 ) -> tuple[tuple, str]:
+    """((index into the knot corrections,), name) of ``base@T``: the entry at knot T (K) of the one table of
+    ``base`` (``base:NAME@T``: of material NAME's table); InvalidScene naming what is there otherwise."""
+    if particle is not None:
+        raise InvalidScene(f"free parameter {raw!r}: a table entry belongs to a material's table, which every "
+                           f"particle of that material shares; name it {base}@T or {base}:NAME@T", key="free")
+    try:
+        t_knot = float(knot)
+    except ValueError:
+        raise InvalidScene(f"free parameter {raw!r}: {knot!r} is not a temperature (K) of a table's knot",
+                           key="free") from None
+    tables = chain.used_tables(scene)
+    pick = set(range(scene.n)) if material is None else set(_material_particles(scene, material.strip(), raw)[0])
+    per = dict(tables).get(base, ())
+    mine = []
+    for i, e in enumerate(per):
+        if i in pick and e is not None and e[0] not in mine:
+            mine.append(e[0])
+    where = "" if material is None else f" of material {material.strip()!r}"
+    if not mine:
+        raise InvalidScene(f"free parameter {raw!r}: {base}{where} is not tabulated in this scene (a table entry "
+                           f"needs a table of [T, value] pairs; '{base}' fits a constant or a table's scale)",
+                           key="free")
+    if len(mine) > 1:
+        raise InvalidScene(f"free parameter {raw!r}: {len(mine)} different tables of {base}{where}; name one "
+                           f"with {base}:NAME@T", key="free")
+    tab = mine[0]
+    hits = [j for j, t in enumerate(tab.t) if abs(t - t_knot) <= 1e-9 * max(abs(t), 1.0)]
+    if not hits:
+        raise InvalidScene(f"free parameter {raw!r}: the table of {base}{where} has no knot at {t_knot:g} K "
+                           f"(knots: {', '.join(f'{t:g}' for t in tab.t)} K)", key="free")
+    sl = chain.knot_slices(tables)[(base, tab)]
+    label = base if material is None else f"{base}:{_material_particles(scene, material.strip(), raw)[1]}"
+    return (sl.start + hits[0],), f"{label}@{tab.t[hits[0]]:g}"
+
+
+def knot_values(tables) -> np.ndarray:
+    """The values of every knot of a structure's tables, in the layout of ``chain.KNOTS`` (natural units)."""
+    parts = [np.asarray(t.v, dtype=float) for _, t in chain.table_knots(tables)]
+    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def _material_particles(scene: Scene, material: str, raw) -> tuple[tuple, str]:
@@ -171,6 +217,8 @@ def start_value(scene: Scene, entry: registry.Parameter, fld: str | None, target
     """The scene's own value of a parameter (geometric mean where several entries differ)."""
     if fld is None:
         vals = np.array([getattr(scene, t) for t in targets], dtype=float)
+    elif fld == chain.KNOTS:  # the table's entry as the scene gives it
+        vals = knot_values(chain.used_tables(scene))[list(targets)]
     else:
         vals = np.asarray(getattr(scene, fld), dtype=float)[list(targets)]
     if entry.kind == "h":
@@ -212,13 +260,17 @@ def base_parameters(scene: Scene, free: Sequence[FreeParameter]) -> dict:
     return base
 
 
-def selection_matrix(free: Sequence[FreeParameter], n: int, law: str = "hertz") -> np.ndarray:
-    """S (n_p x k): column j adds free parameter j's value to every entry of the parameter vector it sets."""
+def selection_matrix(free: Sequence[FreeParameter], n: int, law: str = "hertz", tables: tuple = ()) -> np.ndarray:
+    """S (n_p x k): column j adds free parameter j's value to every entry of the parameter vector it sets
+    (a table entry: to its knot's correction, the last entries of the vector)."""
     n_s = len(chain.SCALARS)
     per_particle = chain.ARRAYS + chain.law_arrays(law)[0]  # the layout of chain.parameter_vector
-    S = np.zeros((chain.parameter_count(n, law), len(free)))
+    n_p = chain.parameter_count(n, law, tables)
+    S = np.zeros((n_p, len(free)))
     for j, p in enumerate(free):
-        if p.field is None:
+        if p.field == chain.KNOTS:
+            S[n_p - chain.knot_count(tables) + p.targets[0], j] = 1.0
+        elif p.field is None:
             for t in p.targets:
                 S[chain.SCALARS.index(t), j] = 1.0
         else:
@@ -231,7 +283,11 @@ def parameter_mapping(base: dict, free: Sequence[FreeParameter], values) -> dict
     """``base`` with the free parameters set to ``values`` (natural units), and scales re-estimated for it."""
     P = dict(base)
     for p, v in zip(free, values):
-        if p.field is None:
+        if p.field == chain.KNOTS:  # a table entry: its correction from the value the scene gives
+            d = np.array(P[chain.KNOTS], dtype=float)
+            d[p.targets[0]] = v - knot_values(P["tables"])[p.targets[0]]
+            P[chain.KNOTS] = d
+        elif p.field is None:
             for t in p.targets:
                 P[t] = float(v)
         else:
@@ -253,9 +309,11 @@ def fitted_scene_for(scene: Scene, params: list[FreeParameter], values) -> Scene
     data = scene.to_dict()
     load = data.setdefault("load", {})
     chain_tab = data["chain"]
-    per_particle = {}
+    per_particle, entries = {}, {}
     for p, v in zip(params, values):
-        if p.field is None:
+        if p.field == chain.KNOTS:
+            entries[p.targets[0]] = float(v)
+        elif p.field is None:
             if p.name == "h_wall":
                 load.pop("h_cold", None)
                 load.pop("h_hot", None)
@@ -267,7 +325,17 @@ def fitted_scene_for(scene: Scene, params: list[FreeParameter], values) -> Scene
         else:
             per_particle.setdefault(p.field, np.array(getattr(scene, p.field), float))[list(p.targets)] = v
     tabs = dict(getattr(scene, "tables", ()))
-    if per_particle:
+    if entries:  # fitted table entries: the tables with those entries replaced
+        new = {}
+        for (f, tab), sl in chain.knot_slices(chain.used_tables(scene)).items():
+            t2 = tab
+            for k, v in entries.items():
+                if sl.start <= k < sl.stop:
+                    t2 = t2.with_entry(k - sl.start, v)
+            new[(f, tab)] = t2
+        tabs = {f: tuple(None if e is None else (new.get((f, e[0]), e[0]), e[1]) for e in per)
+                for f, per in tabs.items()}
+    if per_particle or entries:
         if tabs:  # tabulated properties: a fitted value scales its table (the slot is its value at t_ref)
             arrays = {f: np.array(getattr(scene, f), float) for f in _ARRAY_FIELDS}
             arrays.update(per_particle)

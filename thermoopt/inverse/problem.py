@@ -59,9 +59,9 @@ class Problem:
         self.iT = meas.particle_T - 1
         self.d = np.concatenate([meas.u, meas.T])
         self.mu = len(meas.u)
-        self.S = selection_matrix(free, self.n, scene.contact)
         self.law = scene.contact
         self.tables = chain.used_tables(scene)  # tabulated properties: part of the structure (a fit scales them)
+        self.S = selection_matrix(free, self.n, scene.contact, self.tables)
         self.model = chain_model(self.n, self.perfect, self.law, *((self.tables,) if self.tables else ()))
         self.kernel, self.dr_dtheta = _kernels(self.n, self.perfect, self.law, self.S.tobytes(), self.S.shape,
                                                self.tables)
