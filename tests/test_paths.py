@@ -238,7 +238,7 @@ def test_a_turn_inside_a_step_is_located_and_cut(monkeypatch):
     bump = lambda lam: g0 * (1 + 0.05 * (1 - ((lam - peak_at) / 0.7) ** 2))  # contact overlaps peak at peak_at
     calls = []
 
-    def fake_solve_at(load, lam, guess):
+    def fake_solve_at(load, lam, guess, direct=False):
         calls.append(lam)
         st = paths._State(lam, real.P, real.attempt, real.verdict, dict(real.c, gamma=bump(lam)))
         return st
@@ -293,3 +293,34 @@ def test_reference_hotter_than_the_walls():
     # and a load that stays loose is a contact loss at the load itself
     with pytest.raises(ContactLost):
         thermoopt.solve(scene(t_ref=400.0, strain=0.001, materials=("Al",)))
+
+
+def test_a_table_scene_that_comes_loose_on_a_plastic_path_is_contact_lost(tmp_path):
+    """SS304 with its handbook tables, heated and cooled back: the chain opens on the way back. That is a
+    ContactLost at the step where it happens (entry, load, contact), exit 3, the states so far kept."""
+    data = {"chain": {"n": 3, "radius": 1e-3, "material": "SS304"},
+            "load": {"strain": 0.002, "t_cold": 300.0, "t_hot": 300.0, "h_wall": 1e6,
+                     "path": [{"t_hot": 500.0}, {"t_hot": 300.0}]},
+            "model": {"contact": "thornton-ning", "properties": "temperature"}}
+    s = Scene.from_dict(data)
+    with pytest.raises(ContactLost) as exc:
+        thermoopt.solve(s)
+    text = str(exc.value)
+    assert "path entry 2" in text and "t_hot = " in text and "contact 2-3 is the first to open" in text
+    assert "\n" not in text and exc.value.info["contact"] == 2
+    lam = exc.value.info["lam"]  # where on the leg: the last state solved, shortly before the loss
+    assert 0 < lam < 0.2
+    r = thermoopt.solve(s, on_failure="return")
+    assert not r.converged and [e["converged"] for e in r.path] == [True, False]
+    w, T = r.state
+    from thermoopt import chain as chain_model
+
+    last = chain_model.chain_quantities(w, T, r.params)
+    assert 0 < last["force"] < 0.05 * r.path[0]["force"]  # the last state is nearly loose
+    assert r.params["t_hot"] == pytest.approx(500.0 - 200.0 * lam)
+    f = tmp_path / "cycle.toml"
+    f.write_text('[chain]\nn = 3\nradius = 1e-3\nmaterial = "SS304"\n[model]\ncontact = "thornton-ning"\n'
+                 'properties = "temperature"\n[load]\nstrain = 0.002\nt_cold = 300.0\nt_hot = 300.0\nh_wall = 1e6\n'
+                 'path = [{ t_hot = 500.0 }, { t_hot = 300.0 }]\n')
+    p = subprocess.run([sys.executable, "-m", "thermoopt", "solve", str(f)], capture_output=True, text=True)
+    assert p.returncode == 3 and "contact lost on path entry 2" in p.stderr and "Traceback" not in p.stderr

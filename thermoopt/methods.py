@@ -285,7 +285,8 @@ def auto(scene, P: dict, opts: dict) -> Attempt:
         if a is not None:
             return a
     if not fastpaths.REDUCED.applies(model):  # the full system, with continuation where a direct solve fails
-        a = full("newton", scene, P, dict(opts, continuation="dT"))
+        mode = opts.get("continuation", "auto")  # an explicit choice (e.g. "none" on a load path) is kept
+        a = full("newton", scene, P, dict(opts, continuation="dT" if mode == "auto" else mode))
         a.method = "auto:" + a.method
         return a
     loose = not reduced.Constants(P).closes(reduced.linear_profile(P))

@@ -19,7 +19,11 @@ step is cut there, and the history is updated from the state at the turn.
 Steps grow from the whole leg; where a solve fails the step is bisected
 towards the failure, and a leg
 on which the chain comes loose ends in ContactLost naming the entry, the
-load where it happened and the contact.
+load where it happened and the contact. The loss is found by a span test at
+the last state's temperature profile (``precheck``, exact for tabulated
+properties too); where the solves between the last state and a load that
+test rejects all fail (near loss the force tends to 0 and the systems
+degenerate), that is the contact loss, located between the two loads.
 
 An elastic law (Hertz) has no history: each entry is solved directly, and
 the answer is the last entry's, whatever the path.
@@ -53,6 +57,9 @@ TURN_THRESHOLD = 1e-9
 #: Smallest step (fraction of a leg) before a leg that cannot be followed is given up.
 MIN_STEP = 1e-3
 _GOLD = (math.sqrt(5) - 1) / 2
+#: Below this fraction of the force a leg started with, and with a load proven loose just ahead, a leg's solves
+#: skip the methods' continuation (each failing one near contact loss costs seconds and finds nothing).
+NEARLY_LOOSE = 0.05
 
 
 @dataclass
@@ -133,10 +140,18 @@ class _Follower:
         P.update({h: v.copy() for h, v in self.history.items()})
         return P
 
-    def solve_at(self, load: tuple, lam: float, guess) -> _State:
+    def solve_at(self, load: tuple, lam: float, guess, direct: bool = False) -> _State:
+        """The verified state at ``load`` (fraction ``lam`` of the leg) at frozen history, from ``guess``.
+
+        ``direct``: no continuation inside the method (where the chain is known to come loose just ahead,
+        the methods' continuation from the closed form at dT = 0 knows nothing of the history and only
+        stalls, for seconds per solve; the follower itself halves the step instead).
+        """
         P = self.params(load)
         self.precheck(P)
         opts = dict(self.opts) if guess is None else dict(self.opts, guess=guess)
+        if direct and guess is not None:
+            opts["continuation"] = "none"
         a = methods.run(self.method, self.scene, P, opts)
         verdict = a.verified or check(a.w, a.T, P, self.tol)
         if not verdict.ok:
@@ -291,15 +306,22 @@ class _Follower:
         at = lambda lam: tuple(x + lam * (y - x) for x, y in zip(a, b))
         lam, step, steps, turns = 0.0, 1.0, 0, 0
         rechecks, bad, failure = 0, math.inf, None  # bad: the smallest fraction of the leg known to fail
+        loose = None  # (fraction, ContactLost): the nearest load at which the chain provably no longer spans the gap
+        F0 = None if self.last is None else self.force(self.last)  # the chain force at the leg's start (N)
         while lam < 1.0:
             if bad - lam <= MIN_STEP:
+                if loose is not None and not isinstance(failure, ContactLost):
+                    # every solve between the last state and a load where the chain is proven loose failed (to
+                    # MIN_STEP): near contact loss the force tends to 0 and the systems degenerate, so a solver
+                    # failing there is the contact loss itself, located between the two
+                    raise self.lost(i, a, b, lam, loose[1], loose=(loose[0], failure)) from None
                 raise self.lost(i, a, b, lam, failure)
             end_lam = min(1.0, lam + step)
             if end_lam >= bad:  # bisect towards where the leg stops being followable
                 end_lam = 0.5 * (lam + bad)
             guess = self.guess if self.last is None else self.last.guess
             try:
-                end = self.solve_at(at(end_lam), end_lam, guess)
+                end = self.solve_at(at(end_lam), end_lam, guess, direct=loose is not None and self.nearly_loose(F0))
                 if i == 0 and lam == 0.0 and end_lam == 1.0 and not self.yielded_anywhere(end):
                     samples = []  # the elastic first load: path-independent (module docstring)
                 else:
@@ -311,7 +333,12 @@ class _Follower:
                         raise self.lost(i, a, b, 1.0, exc) from None
                     lam = end_lam
                     continue
-                bad, failure = end_lam, exc
+                if isinstance(exc, ContactLost):
+                    # tighten at once with the cheap span test, so that only the loads it cannot decide are solved
+                    loose = (self.loose_from(at, lam, end_lam, exc), exc)
+                    bad, failure = loose[0], exc
+                else:
+                    bad, failure = end_lam, exc
                 continue
             turn = self.turn(at, lam, end_lam, samples, end) if samples and rechecks < 3 else None
             if turn is not None:
@@ -325,6 +352,29 @@ class _Follower:
             step = min(1.0, 2 * (end_lam - lam))
             lam = end_lam
         self.entry_end(self.last, steps, turns)
+
+    @staticmethod
+    def force(s: _State) -> float:
+        """The chain force (N) of a state: the mean over its contacts (all equal at equilibrium)."""
+        return float(np.mean(s.c["F"]))
+
+    def nearly_loose(self, F0: float | None) -> bool:
+        """True once the last state carries less than NEARLY_LOOSE of the force the leg started with: with a
+        load known to be loose just ahead, the solves are then direct (see ``solve_at``)."""
+        return F0 is not None and self.last is not None and self.force(self.last) < NEARLY_LOOSE * F0
+
+    def loose_from(self, at, lo: float, hi: float, exc: ContactLost) -> float:
+        """The smallest fraction of the leg in (lo, hi] (to MIN_STEP) at which the set chain provably no longer
+        spans the gap (``precheck``: no solve, so cheap); ``hi`` is known to be one."""
+        while hi - lo > MIN_STEP:
+            mid = 0.5 * (lo + hi)
+            try:
+                self.precheck(self.params(at(mid)))
+            except ContactLost:
+                hi = mid
+            else:
+                lo = mid
+        return hi
 
     def samples(self, at, lam: float, end_lam: float, end: _State) -> list[_State]:
         """Frozen-history states inside the step: its midpoint and just before its end."""
@@ -390,10 +440,26 @@ class _Follower:
             best = (x, s)
         return x
 
-    def lost(self, i: int, a: tuple, b: tuple, lam: float, exc: NoEquilibrium) -> NoEquilibrium:
-        """The error for a leg that cannot be followed past ``lam``: where, and (if the chain came loose) which contact."""
+    def lost(self, i: int, a: tuple, b: tuple, lam: float, exc: NoEquilibrium, loose: tuple | None = None
+             ) -> NoEquilibrium:
+        """The error for a leg that cannot be followed past ``lam``: where, and (if the chain came loose) which contact.
+
+        ``loose``: (fraction, error) where the chain came loose between ``lam`` and a load at that fraction
+        of the leg where it provably no longer spans the gap, the solves in between having failed with
+        ``error``; the message says so, and ``info["loose_at"]`` holds that load.
+        """
         where = self.where(i, a, b, lam)
         info = dict(exc.info)
+        info["lam"] = lam
+        tail = f" ({exc})"
+        if loose is not None:
+            at = tuple(x + loose[0] * (y - x) for x, y in zip(a, b))
+            bound = ", ".join(f"{k} = {v:.6g}" for k, x, y, v in zip(KEYS, a, b, at) if x != y)
+            info["loose_at"] = dict(zip(KEYS, at))
+            force = "" if self.last is None else f", carrying {self.force(self.last):.3g} N"
+            where = where.replace(", at ", ", between the last state solved at ", 1) + \
+                f"{force}, and {bound}, where the set chain no longer spans the gap"
+            tail = f" ({exc}; the solves in between fail: {loose[1]})"
         if isinstance(exc, ContactLost):
             first = ""
             if self.last is not None:
@@ -405,5 +471,5 @@ class _Follower:
                 first = (f"; contact {contact_name(j, self.scene.n)} is the first to open (every contact "
                          f"carries the one chain force, which falls to 0)")
                 info["contact"] = j
-            return ContactLost(f"contact lost {where}: the chain comes loose from the walls{first} ({exc})", **info)
+            return ContactLost(f"contact lost {where}: the chain comes loose from the walls{first}{tail}", **info)
         return ConvergenceError(f"the load path could not be followed {where}: {exc}", **info)

@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from . import contacts, existence
-from .chain import (conductances, effective_radii, half_sum, law_constants, law_of, linear_profile,
+from .chain import (at_temperature, conductances, effective_radii, half_sum, law_constants, law_of, linear_profile,
                     material_constants, thermal_growth)
 from .errors import ContactLost, ConvergenceError
 
@@ -40,16 +40,24 @@ class Constants:
         self.law = law_of(P)
 
     def radii(self, T):
-        """Effective radius R* (m) of every contact at temperatures T."""
-        P = self.P
-        return effective_radii(P["radius"] + self.growth * (T - P["t_ref"]))
+        """Effective radius R* (m) of every contact at temperatures T (a tabulated alpha integrated)."""
+        return effective_radii(self.P["radius"] + thermal_growth(self.P, T))
 
     def overlaps(self, F, R_star):
         """Overlap (m) of every contact when each carries force F (N)."""
         return self.law.overlap(F, self.constants(R_star))
 
-    def constants(self, R_star) -> dict:
-        """The law's per-contact constants at effective radii ``R_star`` (m): E*, R*, material fields, history."""
+    def constants(self, R_star, T=None) -> dict:
+        """The law's per-contact constants at effective radii ``R_star`` (m): E*, R*, material fields, history.
+
+        ``T`` (K): where the properties are tabulated, E* and the law's fields are taken at these
+        temperatures (the march itself uses the constant ones: it only serves constant scenes, but the
+        test whether a chain spans the gap at given temperatures serves table scenes too).
+        """
+        if T is not None and self.P.get("tables"):
+            Pt = at_temperature(self.P, T)
+            mc = material_constants(Pt)
+            return law_constants(Pt, mc, mc["E_star"], R_star)
         return law_constants(self.P, self.mc, self.E_star, R_star)
 
     def conductances(self, F, T, R_star=None):
@@ -77,21 +85,21 @@ class Constants:
             lo, hi = (mid, hi) if total(mid) < 0 else (lo, mid)
         return hi
 
-    def slack(self, R_star) -> float:
+    def slack(self, R_star, T=None) -> float:
         """Total overlap (m, walls counted half) at which every contact carries no force: 0 for Hertz,
-        the plastic overlaps gamma_p of a plastically set chain."""
+        the plastic overlaps gamma_p of a plastically set chain (at temperatures ``T``, see ``constants``)."""
         if self.law.has(contacts.ELASTIC) or not self.law.has(contacts.INVERTIBLE):
             return 0.0  # an elastic law carries force at every positive overlap
-        return float(half_sum(self.overlaps(0.0 * self.E_star, R_star)))
+        return float(half_sum(self.law.overlap(0.0 * self.E_star, self.constants(R_star, T))))
 
     def closes(self, T) -> bool:
-        """True if the chain at temperatures T spans the gap with some force: it needs more overlap than its slack."""
-        return bool(self.need(T) > self.slack(self.radii(T)))
+        """True if the chain at temperatures T spans the gap with some force: it needs more overlap than its
+        slack. Exact for tabulated properties too (radii, E* and p_y at T)."""
+        return bool(self.need(T) > self.slack(self.radii(T), T))
 
     def need(self, T):
         """Total overlap (m, walls counted half) the gap requires at temperatures T."""
-        P = self.P
-        return P["strain"] * self.L0 + 2 * float(np.sum(self.growth * (T - P["t_ref"])))
+        return self.P["strain"] * self.L0 + 2 * float(np.sum(thermal_growth(self.P, T)))
 
 
 def _constants(P, C):
@@ -161,7 +169,7 @@ def state_from_force(F: float, T: np.ndarray, P: dict, C: Constants | None = Non
 def lost(P: dict, C: Constants, T: np.ndarray) -> ContactLost:
     """ContactLost where the chain at temperatures T (independent of F) cannot span the gap: the strain
     must make up for the thermal contraction and for the plastic set of the contacts (their slack)."""
-    return existence.lost(P, P["strain"] + (C.slack(C.radii(T)) - C.need(T)) / C.L0, T)
+    return existence.lost(P, P["strain"] + (C.slack(C.radii(T), T) - C.need(T)) / C.L0, T)
 
 
 def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) -> float:
@@ -171,7 +179,7 @@ def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) ->
     """
     C = _constants(P, C)
     need = C.need(T)
-    if not need > C.slack(C.radii(T)):
+    if not need > C.slack(C.radii(T), T):
         raise lost(P, C, T)
     return C.force_for_length(need, C.radii(T))
 
