@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import bench_engine, machine, peers, scaling, stability, work_precision
+from . import bench_engine, machine, peers, scaling, stability, stability_plastic, work_precision
 from .common import Config, Context, Section, finite_numbers
 
 #: Sections in run order: work-precision first (it makes the slow scipy solves the peer
@@ -26,9 +26,10 @@ SECTIONS = {
     "engine": bench_engine.run,
     "scaling": scaling.run,
     "stability": stability.run,
+    "stability_plastic": stability_plastic.run,
 }
 #: The page's order.
-PAGE = ("engine", "peers", "work_precision", "stability", "scaling")
+PAGE = ("engine", "peers", "work_precision", "stability", "stability_plastic", "scaling")
 #: Benchmarks other modules contribute when present: ``run(cfg, ctx) -> Section``.
 OPTIONAL = ("bench_fit", "bench_sweep")
 

@@ -97,6 +97,11 @@ def plastic_rows(quick: bool) -> list[list[str]]:
             rows.append([f"thornton-ning, {label}, N = {n}: time per solve (Hertz alongside)", "–",
                          f"{fmt_time(tp)} ({rp.method}; Hertz {fmt_time(th)}, {rh.method}); F = {rp.force:.4g} N "
                          f"(Hertz {rh.force:.4g} N)", verdict(None)])
+    tab = thermoopt.Scene.from_dict({**scene(10, **STEEL).to_dict(),
+                                     "model": {"contact": "thornton-ning", "properties": "temperature"}})
+    tt, rt = median(tab, 1 if quick else 5)
+    rows.append(["thornton-ning with SS304's handbook tables (properties = temperature), STEEL, N = 10: time per "
+                 "solve", "–", f"{fmt_time(tt)} ({rt.method}); F = {rt.force:.4g} N", verdict(None)])
     cyc = thermoopt.Scene.from_dict({**scene(10, **STEEL).to_dict(), "model": {"contact": "thornton-ning"}})
     cyc = cyc.replace({"load.t_hot": 300.0, "load.path": [{"t_hot": 300.0 + 5.0 * j} for j in range(1, 11)]
                        + [{"t_hot": 350.0 - 5.0 * j} for j in range(1, 11)]})

@@ -154,7 +154,9 @@ def classify(task: dict) -> tuple[int, str]:
         return NOCONV, f"{type(exc).__name__}: {str(exc)[:100]}"
 
 
-def _serve(conn) -> None:
+def _serve(conn, work=None) -> None:
+    """A worker: ``work(task) -> (class, detail)`` (default ``classify``) on every task it receives."""
+    work = classify if work is None else work
     # the native solvers print warnings on the C streams; keep the benchmark log readable
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
@@ -164,25 +166,27 @@ def _serve(conn) -> None:
         if task is None:
             return
         t0 = time.perf_counter()
-        cls, detail = classify(task)
-        conn.send((cls, detail, time.perf_counter() - t0))
+        out = work(task)
+        conn.send((*out, time.perf_counter() - t0))
 
 
 class Pool:
-    """Forked worker processes that classify points, each point under a time limit.
+    """Forked worker processes that classify points (``work``, default ``classify``), each under a time limit.
 
     A worker that overruns (or dies) is killed, by its own handle, and replaced;
     its point is recorded as no convergence. Workers forked after earlier
     sections inherit the CasADi structures those built.
     """
 
-    def __init__(self, jobs: int):
+    def __init__(self, jobs: int, work=None):
         self._ctx = multiprocessing.get_context("fork")
+        self._work = work  # a module-level function task -> (class, detail); default classify
+        self.timeout_class = NOCONV  # the class of a point whose worker overran or died
         self.workers = [self._spawn() for _ in range(max(1, jobs))]
 
     def _spawn(self):
         conn, child = self._ctx.Pipe()
-        proc = self._ctx.Process(target=_serve, args=(child,), daemon=True)
+        proc = self._ctx.Process(target=_serve, args=(child, self._work), daemon=True)
         proc.start()
         child.close()
         return {"conn": conn, "proc": proc, "task": None, "t0": 0.0}
@@ -222,7 +226,7 @@ class Pool:
                         pass  # the worker died: fall through and replace it
                 elif now - w["t0"] <= timeout and w["proc"].is_alive():
                     continue
-                results[k] = (NOCONV, f"timeout (> {timeout:g} s) or crash", now - w["t0"])
+                results[k] = (self.timeout_class, f"timeout (> {timeout:g} s) or crash", now - w["t0"])
                 self._replace(i)
         return results
 

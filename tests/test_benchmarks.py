@@ -131,3 +131,17 @@ def test_quick_run_produces_every_artefact(tmp_path):
     assert "CPU:" in page and "numpy" in page
     tables = "\n".join(line for line in page.splitlines() if line.startswith("|"))
     assert not re.search(r"\b(nan|inf)\b", tables, re.IGNORECASE)
+
+
+def test_plastic_stability_classifier():
+    """A heat-cool cycle of a plastic chain: solved where nothing opens, ContactLost where the set chain
+    comes loose on the way back (with the last t_hot solved), failed for anything else."""
+    from benchmarks import stability_plastic as sp
+
+    fam = dict(material="SS304", n=3, properties="constant", dT_max=400.0)
+    cls, detail = sp.classify({"family": fam, "strain": 0.01, "dT": 0.0})
+    assert cls == sp.SOLVED and detail["ratio"] == pytest.approx(1.0, rel=1e-9)
+    cls, detail = sp.classify({"family": fam, "strain": 0.01, "dT": 400.0})
+    assert cls == sp.LOST and 300.0 < detail["t_hot"] < 700.0 and "path entry 2" in detail["message"]
+    sc = sp.cycle_scene(fam, 0.01, 400.0)
+    assert sc.contact == "thornton-ning" and [dict(e) for e in sc.load_path] == [{"t_hot": 700.0}, {"t_hot": 300.0}]

@@ -445,3 +445,17 @@ def test_sensitivity_to_one_table_entry_matches_central_differences():
         sensitivity(r, "heat", "chain.k@300")
     with pytest.raises(InvalidScene, match="table entry is chain.X@T"):
         sensitivity(r, "heat", "load.t_hot@400")
+
+
+@pytest.mark.parametrize("formulation", ["reduced", "full"])
+def test_fit_of_two_table_entries_in_either_formulation(formulation):
+    """k@400 and alpha@500 together, by Levenberg-Marquardt (reduced) and by Ipopt over state and
+    parameters (full, where the entry's slot is its correction from the scene's value)."""
+    from thermoopt import inverse
+
+    truth = _k_scene([[250.0, 12.0], [400.0, 19.0], [700.0, 24.0]])
+    r = thermoopt.solve(truth)
+    data = {"particle": list(range(1, 7)), "T": [float(x) for x in r.T]}
+    fit = inverse.fit(_k_scene(K_TAB), data, ["k@400", "alpha@500"], formulation=formulation)
+    assert fit.params["k@400"] == pytest.approx(19.0, rel=1e-6)
+    assert fit.params["alpha@500"] == pytest.approx(18e-6, rel=1e-6)

@@ -335,7 +335,7 @@ class _Follower:
                     continue
                 if isinstance(exc, ContactLost):
                     # tighten at once with the cheap span test, so that only the loads it cannot decide are solved
-                    loose = (self.loose_from(at, lam, end_lam, exc), exc)
+                    loose = (self.loose_from(at, lam, end_lam), exc)
                     bad, failure = loose[0], exc
                 else:
                     bad, failure = end_lam, exc
@@ -363,7 +363,7 @@ class _Follower:
         load known to be loose just ahead, the solves are then direct (see ``solve_at``)."""
         return F0 is not None and self.last is not None and self.force(self.last) < NEARLY_LOOSE * F0
 
-    def loose_from(self, at, lo: float, hi: float, exc: ContactLost) -> float:
+    def loose_from(self, at, lo: float, hi: float) -> float:
         """The smallest fraction of the leg in (lo, hi] (to MIN_STEP) at which the set chain provably no longer
         spans the gap (``precheck``: no solve, so cheap); ``hi`` is known to be one."""
         while hi - lo > MIN_STEP:

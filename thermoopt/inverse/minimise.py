@@ -21,6 +21,7 @@ from .. import chain
 from ..model import chain_model
 from ..errors import InvalidScene, NoEquilibrium
 from .problem import Point, Problem, weigh
+from .parameters import knot_values
 
 #: Largest change of the internal parameters in one Levenberg-Marquardt step.
 MAX_STEP = 3.0
@@ -225,7 +226,13 @@ def _full_space_solver(key, shape, hessian: str):
     wt = ca.SX.sym("wt", m)
     theta = logs * ca.exp(s) + (1 - logs) * units * s
     mask = (S.sum(axis=1) > 0).astype(float)
-    p = pb * ca.DM(1 - mask) + ca.mtimes(ca.DM(S), theta)
+    # a table entry's slot holds its correction from the scene's value, not the value (chain.KNOTS)
+    offset = np.zeros(sys.n_p)
+    n_k = chain.knot_count(tables)
+    for field, targets, _ in free_sig:
+        if field == chain.KNOTS:
+            offset[sys.n_p - n_k + targets[0]] = knot_values(tables)[targets[0]]
+    p = pb * ca.DM(1 - mask) + ca.mtimes(ca.DM(S), theta) - ca.DM(offset)
     r = sys.residual(z, p)
     P = chain.unpack(p, n, perfect, law, tables)
     w, T = chain.split(z, P)
