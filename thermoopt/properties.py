@@ -30,13 +30,10 @@ import casadi as ca
 import numpy as np
 
 from .errors import InvalidScene
+from .laws import is_symbolic
 
 #: The material fields that may be tables.
 FIELDS = ("E", "nu", "k", "alpha", "p_y")
-
-
-def is_symbolic(*xs) -> bool:
-    return any(isinstance(x, (ca.SX, ca.MX, ca.DM)) for x in xs)
 
 
 def _max(a, b):
