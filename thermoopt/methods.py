@@ -145,7 +145,10 @@ def _inner_tol(P: dict, tol: float) -> float:
     """What to ask of a backend: no more than double precision can give this chain (see chain.residual_floor)."""
     n = len(P["radius"])
     dT = abs(P["t_hot"] - P["t_cold"])
-    return min(tol, max(tol * 1e-2, 2 * n * 2.2e-16 * max(P["t_cold"], P["t_hot"]) / max(dT, 1.0)))
+    inner = max(tol * 1e-2, 2 * n * 2.2e-16 * max(P["t_cold"], P["t_hot"]) / max(dT, 1.0))
+    # Rounded up to a quarter decade: each tolerance is a CasADi rootfinder built for it (0.6 s at
+    # N = 1000), and along a path or a continuation dT changes at every step; a grid keeps the cache small.
+    return min(tol, 10.0 ** (math.ceil(4.0 * math.log10(inner)) / 4.0))
 
 
 def corrector_for(method: str, scene, tol: float, max_iter: int, P: dict | None = None):
