@@ -26,6 +26,7 @@ import sys
 import time
 
 import thermoopt
+from thermoopt import methods
 
 from . import peers, scaling
 from .common import STEEL, Config, Context, Section, fmt_time, md_table, no_gc, scene, verdict
@@ -35,6 +36,7 @@ def repeated_small(n: int = 10, budget: float = 2.0) -> dict:
     """Median (and spread) of repeated end-to-end auto solves, every one verified."""
     sc = scene(n, **STEEL)
     thermoopt.solve(sc)  # warm-up: builds and caches the structure
+    native = methods.build_native(sc)  # and its generated C code (else built after some solves, in the background)
     times, all_ok, res = [], True, 0.0
     with no_gc():
         t_end = time.perf_counter() + budget
@@ -47,13 +49,14 @@ def repeated_small(n: int = 10, budget: float = 2.0) -> dict:
     times.sort()
     q = lambda f: times[min(len(times) - 1, int(f * len(times)))]
     return {"median": statistics.median(times), "p10": q(0.1), "p90": q(0.9), "repeats": len(times),
-            "verified": all_ok, "residual": res, "method": r.method}
+            "verified": all_ok, "residual": res, "method": r.method, "native": native}
 
 
 def profile(n: int, repeats: int, top: int = 14) -> str:
     """cProfile of ``thermoopt.solve`` (auto) on the steel chain: the top entries by own time."""
     sc = scene(n, **STEEL)
     thermoopt.solve(sc)
+    methods.build_native(sc)  # as repeated_small: the settled structure
     pr = cProfile.Profile()
     pr.enable()
     for _ in range(repeats):
@@ -129,7 +132,7 @@ def run(cfg: Config, ctx: Context, with_profile: bool = True) -> Section:
                   "<= 100 µs" if not cfg.quick else "–",
                   f"{fmt_time(small['median'])} ({fmt_time(small['p10'])}–{fmt_time(small['p90'])}), "
                   f"{small['repeats']} solves, all verified: {'yes' if small['verified'] else 'NO'}, "
-                  f"ran as {small['method']}",
+                  f"ran as {small['method']}" + (" (generated C)" if small["native"] else ""),
                   verdict(None if cfg.quick else small["verified"] and small["median"] <= 100e-6)])
     for n in plan["ratios"]:
         res = peers.measure(cfg, ctx, n)

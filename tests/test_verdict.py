@@ -263,6 +263,7 @@ def test_open_contact_maps_to_contact_lost_without_reading_the_reason(monkeypatc
     w_open = w.copy()
     w_open[-1] += 2 * r.overlap[-1]  # pull the last sphere off the hot wall
     monkeypatch.setattr(methods, "run", lambda *a, **k: methods.Attempt(w_open, T, 1, "full", "stub"))
+    monkeypatch.setattr(methods, "quiet", lambda *a, **k: None)  # the compiled path before run: declined
     with pytest.raises(ContactLost) as err:
         thermoopt.solve(sc)
     assert err.value.info["status"] == "CONTACT_OPEN" and err.value.info["contact"] == sc.n
@@ -270,3 +271,46 @@ def test_open_contact_maps_to_contact_lost_without_reading_the_reason(monkeypatc
     assert v.status == Status.CONTACT_OPEN and v.worst == sc.n and "is open" in v.reason
     nan = verify.check(w * np.nan, T, scene_parameters(sc), 1e-10)
     assert nan.status == Status.NOT_FINITE and not nan.ok
+
+
+# ------------------------------------------------------------------ one scene and a batch: one verdict
+@pytest.mark.parametrize("tol", [1e-10, 1e-300])
+def test_one_scene_verdict_is_the_batch_verdict(tol):
+    """The single-scene verdict (judged on Python numbers) equals the batched one field by field, for
+    every status a state can get (tol = 1e-300 sends the solved state to the double-precision floor)."""
+    from thermoopt import chain
+
+    sc = chain_scene(0.01, t_cold=300.0, t_hot=600.0, t_ref=300.0)
+    r = thermoopt.solve(sc)
+    P = scene_parameters(sc)
+    w, T = r.state
+    bad_F = w.copy()
+    bad_F[2] = math.nan
+    states = [(w, T), (w * (1 + 1e-6), T), (w, T + 1e-3), (w + 0.1, T), (bad_F, T), (w, T * 0 + 300.0)]
+    W, TT = np.stack([s[0] for s in states], axis=1), np.stack([s[1] for s in states], axis=1)
+    Pb = {k: (np.full(len(states), v) if k in chain.SCALARS and np.ndim(v) == 0 and math.isfinite(v) else
+              (np.asarray(v)[:, None] if k in chain.ARRAYS else v)) for k, v in P.items() if k != "_materials"}
+    batch = verify.check(W, TT, Pb, tol)
+    seen = set()
+    for j, (wj, Tj) in enumerate(states):
+        one, col = verify.check(wj, Tj, P, tol), batch.at(j)
+        seen.add(one.status)
+        assert one.status == col.status and one.worst == col.worst, j
+        if one.status != Status.NOT_FINITE:  # (a NaN state alone: "the solver returned NaN", no contacts)
+            assert one.reason == col.reason, j
+        for f in ("residual", "spread", "floor", "force_scale", "heat_scale", "overlap"):
+            a, b = getattr(one, f), getattr(col, f)
+            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-12), (j, f)
+    assert {Status.NOT_FINITE, Status.CONTACT_OPEN} <= seen
+    assert (Status.CONVERGED if tol > 1e-100 else Status.AT_FLOOR) in seen
+
+
+def test_the_compiled_answer_is_judged_from_its_own_contact_state():
+    """A short chain's answer comes with the contact state the compiled function computed at it; the verdict
+    on it is the verdict the verifier reaches from the state alone."""
+    sc = chain_scene(0.01, n=8, t_cold=300.0, t_hot=500.0, t_ref=300.0)
+    r = thermoopt.solve(sc)
+    assert r.method == "auto:newton" and r.status == "CONVERGED"
+    v = verify.check(*r.state, scene_parameters(sc), 1e-10)
+    assert v.status == Status.CONVERGED and r.residual == pytest.approx(v.residual, rel=1e-3, abs=1e-15)
+    assert max(model_residual(sc, r)) <= 1e-10

@@ -57,19 +57,26 @@ def captured_stderr() -> Iterator[list[str]]:
         yield lines
         return
     sink = _sink()
-    sink.seek(0)
-    sink.truncate()
+    fd = sink.fileno()
+    if os.fstat(fd).st_size:  # left over from a capture that was interrupted
+        _empty(sink)
     py_stderr, py_text = sys.stderr, _Text()
     try:
-        os.dup2(sink.fileno(), 2)
+        os.dup2(fd, 2)
         sys.stderr = py_text
         yield lines
     finally:
         sys.stderr = py_stderr
         os.dup2(saved, 2)
         os.close(saved)
-        sink.seek(0)
-        text = sink.read().decode("utf-8", "replace") + "".join(py_text.parts)
+        # the sink stays empty between captures, so a solve that printed nothing (the usual case) reads nothing
+        text = ""
+        if os.fstat(fd).st_size:
+            sink.seek(0)
+            text = sink.read().decode("utf-8", "replace")
+            _empty(sink)
+        if py_text.parts:
+            text += "".join(py_text.parts)
         if text:
             found, rest = summarise(text)
             lines.extend(found)
@@ -77,6 +84,12 @@ def captured_stderr() -> Iterator[list[str]]:
                 with contextlib.suppress(OSError, ValueError, AttributeError):
                     py_stderr.write(rest)
                     py_stderr.flush()
+
+
+def _empty(sink) -> None:
+    """Truncate the sink and rewind it (fd 2 shares its offset while it is redirected there)."""
+    sink.seek(0)
+    sink.truncate()
 
 
 class _Text:

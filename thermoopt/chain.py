@@ -270,8 +270,11 @@ def parameters(scene, sc: Scales) -> dict:
 def used_tables(scene) -> tuple:
     """The scene's tabulated properties that its model uses: the material arrays and its law's fields
     (a p_y table under the elastic law changes nothing, so it does not change the structure either)."""
+    tables = getattr(scene, "tables", ())
+    if not tables:  # the usual case, asked on every solve (model_of)
+        return ()
     used = set(ARRAYS) | set(law_arrays(scene.contact)[0])
-    return tuple((f, per) for f, per in getattr(scene, "tables", ()) if f in used)
+    return tuple((f, per) for f, per in tables if f in used)
 
 
 def parameter_vector(P: dict) -> np.ndarray:

@@ -26,7 +26,8 @@ import numpy as np
 
 from . import chain, compiled, contacts, continuation, existence, fastpaths, reduced
 from .errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
-from .model import model_of
+from .batch import casadi_lock
+from .model import model_of, scene_parameter_vector, scene_parameters
 from .result import ContinuationPath
 from .verify import Status, Verdict, check
 
@@ -280,8 +281,8 @@ def auto(scene, P: dict, opts: dict) -> Attempt:
         a = reduced_method(scene, P, opts)
         a.method = "auto:decoupled"
         return a
-    if model.n <= compiled.MAX_N and fastpaths.COMPILED.applies(model):
-        a = _compiled(model, P, opts)
+    if _compiled_applies(model):
+        a = _compiled(model, scene_parameter_vector(scene, P), P, opts)
         if a is not None:
             return a
     if not fastpaths.REDUCED.applies(model):  # the full system, with continuation where a direct solve fails
@@ -312,17 +313,51 @@ def auto(scene, P: dict, opts: dict) -> Attempt:
     return a
 
 
-def _compiled(model, P: dict, opts: dict) -> Attempt | None:
-    """The compiled small-chain path; None where its answer does not verify (auto goes on)."""
+def _compiled_applies(model) -> bool:
+    """True where ``auto`` tries the compiled small-chain path (after the decoupled closed form)."""
+    return model.n <= compiled.MAX_N and fastpaths.COMPILED.applies(model)
+
+
+def build_native(scene, timeout: float = compiled.COMPILE_TIMEOUT) -> bool:
+    """Build (or load) the generated C code of ``scene``'s compiled small-chain path now, waiting up to
+    ``timeout`` s; True if its solves run it from now on. (Otherwise a structure's code is built in the
+    background after ``compiled.NATIVE_AFTER`` solves.) Benchmarks call it, so that a repeated solve is
+    timed on what it settles to."""
+    model = model_of(scene)
+    if not _compiled_applies(model):
+        return False
+    P = scene_parameters(scene)
+    opts = scene.solve_options
+    with casadi_lock():
+        return compiled.compiled(model, _inner_tol(P, opts["tol"]), opts["max_iter"]).use_native(timeout)
+
+
+def quiet(scene, P: dict, opts: dict) -> Attempt | None:
+    """``auto``'s answer where its first choice is the compiled small-chain path running generated C code,
+    which prints nothing (``solve`` then needs no capture of the backends' stderr); None where that is not
+    ``auto``'s first choice, runs in CasADi's virtual machine, or fails (``auto`` then decides, as always)."""
+    if opts["method"] != "auto":
+        return None
+    model = model_of(scene)
+    if not _compiled_applies(model) or (fastpaths.DECOUPLED.applies(model) and reduced.is_decoupled(P)):
+        return None
+    return _compiled(model, scene_parameter_vector(scene, P), P, opts, native_only=True)
+
+
+def _compiled(model, p: np.ndarray, P: dict, opts: dict, native_only: bool = False) -> Attempt | None:
+    """The compiled small-chain path (``p``: P as a parameter vector); None where its answer does not verify
+    (auto goes on), or with ``native_only`` where no generated C code runs it."""
     if opts.get("guess") is not None or opts.get("start", "expansion") != "expansion":
         return None
     tol = opts["tol"]
     try:
-        z, it = compiled.compiled(model, _inner_tol(P, tol), opts["max_iter"])(chain.parameter_vector(P))
+        fn = compiled.compiled(model, _inner_tol(P, tol), opts["max_iter"])
+        if native_only and not fn.native:
+            return None
+        z, it, w, T, c = fn(p)
     except RuntimeError:  # a numerical failure inside CasADi: the general path decides
         return None
-    w, T = chain.split(z, P)
-    verdict = check(w, T, P, tol)
+    verdict = check(w, T, P, tol, contacts=c)  # the contact state at (w, T), evaluated with the solve
     if not verdict.ok:
         return None
     return Attempt(w, T, iterations=it, model="full", method="auto:newton", verified=verdict)

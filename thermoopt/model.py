@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import chain, contacts, registry
+from .scene import is_frozen
 
 #: Edge codes for the walls in the ``j`` column of the contact graph (INTERFACE.md, packings).
 COLD_WALL, HOT_WALL, SIDE_WALL = -1, -2, -3
@@ -148,6 +149,33 @@ def chain_model(n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT,
     return ChainModel(n, perfect, law, tables)
 
 
+def scene_parameters(scene) -> dict:
+    """The numeric parameters (with scales) of a scene, computed once per scene object while its
+    arrays stay read-only (a scene whose arrays were unfrozen by hand is never served from the cache)."""
+    arrays = (scene.radius, scene.E, scene.nu, scene.k, scene.alpha)
+    if not all(is_frozen(a) for a in arrays):
+        return chain.parameters(scene, chain.scales_for(scene))
+    P = scene.__dict__.get("_parameters")
+    if P is None:
+        P = chain.parameters(scene, chain.scales_for(scene))
+        object.__setattr__(scene, "_parameters", P)
+    return P
+
+
+def scene_parameter_vector(scene, P: dict) -> np.ndarray:
+    """``chain.parameter_vector(P)``; kept beside the scene's cached parameters (read-only) when ``P`` is
+    them, which are never changed in place (every changed mapping is a copy), so a repeated solve of one
+    scene flattens its parameters once."""
+    if P is not scene.__dict__.get("_parameters"):
+        return chain.parameter_vector(P)
+    p = scene.__dict__.get("_parameter_vector")
+    if p is None:
+        p = chain.parameter_vector(P)
+        p.setflags(write=False)
+        object.__setattr__(scene, "_parameter_vector", p)
+    return p
+
+
 def model_of(scene) -> Model:
     """The (cached, frozen) model that solves ``scene``."""
     tables = chain.used_tables(scene)  # passed only when present: constant scenes keep their cache entries
@@ -155,5 +183,6 @@ def model_of(scene) -> Model:
                        *((tables,) if tables else ()))
 
 
-__all__ = ["Model", "ChainModel", "Variable", "chain_model", "model_of", "COLD_WALL", "HOT_WALL", "SIDE_WALL",
+__all__ = ["Model", "ChainModel", "Variable", "chain_model", "model_of", "scene_parameters", "scene_parameter_vector",
+           "COLD_WALL", "HOT_WALL", "SIDE_WALL",
            "registry"]

@@ -222,7 +222,9 @@ def decoupled(P: dict) -> tuple[float, float, np.ndarray]:
 
 
 def is_decoupled(P: dict) -> bool:
-    return (not np.any(P["alpha"])) or P["t_hot"] == P["t_cold"] or P["h_cold"] == 0 or P["h_hot"] == 0
+    """True where temperatures cannot depend on positions: dT = 0, an insulated wall, or every alpha = 0
+    (the scalar tests first: they are cheaper than the scan of alpha)."""
+    return P["t_hot"] == P["t_cold"] or P["h_cold"] == 0 or P["h_hot"] == 0 or not np.asarray(P["alpha"]).any()
 
 
 def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None,

@@ -76,10 +76,17 @@ class Result(JsonOutput):
     status: str = "CONVERGED"
 
     def __getattr__(self, name):
-        q = self.__dict__.get("quantities", {})
+        if name.startswith("__") or "_quantities" not in self.__dict__:  # (copy and pickle probe before __init__)
+            raise AttributeError(name)
+        q = self.quantities
         if name in q:
             return q[name]
         raise AttributeError(name)
+
+    @staticmethod
+    def pending_quantities(w, T, P: dict, c: dict) -> "PendingQuantities":
+        """The quantities of the state (w (m), T (K)) with contact state ``c``, computed on first access."""
+        return PendingQuantities(w, T, P, c)
 
     @classmethod
     def from_state(cls, scene, P, w, T, **diag) -> "Result":
@@ -160,3 +167,34 @@ class Result(JsonOutput):
         from .sensitivity import sensitivity
 
         return sensitivity(self, quantity, parameter)
+
+
+class PendingQuantities:
+    """The reported quantities of a verified state, not yet computed: a solve returns before they are
+    (for a short chain they cost about as much as the verified solve itself), and ``Result.quantities``
+    computes them once, on first access."""
+
+    __slots__ = ("w", "T", "P", "c")
+
+    def __init__(self, w, T, P: dict, c: dict):
+        self.w, self.T, self.P, self.c = w, T, P, c
+
+    def compute(self) -> dict:
+        return chain.chain_quantities(self.w, self.T, self.P, self.c)
+
+
+def _get_quantities(self) -> dict:
+    q = self.__dict__.get("_quantities", {})
+    if type(q) is PendingQuantities:
+        q = self.__dict__["_quantities"] = q.compute()
+    return q
+
+
+def _set_quantities(self, value) -> None:
+    self.__dict__["_quantities"] = value
+
+
+# After @dataclass: its __init__ assigns ``quantities`` through this property, which may store a
+# PendingQuantities (solve does) and turns it into the dict on first read.
+Result.quantities = property(_get_quantities, _set_quantities,
+                             doc="The reported quantities (dict; see the class docstring), computed on first access.")

@@ -6,24 +6,12 @@ import time
 
 import numpy as np
 
-from . import backend, chain, methods, paths, yielding
+from . import backend, methods, paths, yielding
 from .errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
 from .verify import Status, check, contact_name
 from .result import Result
-from .scene import Scene, is_frozen, validate_solve_options
-
-
-def scene_parameters(scene: Scene) -> dict:
-    """The numeric parameters (with scales) of a scene, computed once per scene object while its
-    arrays stay read-only (a scene whose arrays were unfrozen by hand is never served from the cache)."""
-    arrays = (scene.radius, scene.E, scene.nu, scene.k, scene.alpha)
-    if not all(is_frozen(a) for a in arrays):
-        return chain.parameters(scene, chain.scales_for(scene))
-    P = scene.__dict__.get("_parameters")
-    if P is None:
-        P = chain.parameters(scene, chain.scales_for(scene))
-        object.__setattr__(scene, "_parameters", P)
-    return P
+from .model import scene_parameters
+from .scene import Scene, validate_solve_options
 
 
 def solve(scene: Scene | str | os.PathLike, **options) -> Result:
@@ -47,14 +35,24 @@ def solve(scene: Scene | str | os.PathLike, **options) -> Result:
     """
     scene = as_scene(scene)
     with backend.casadi_lock():
+        packing = getattr(scene, "is_packing", False)
+        if not packing:
+            t0 = time.perf_counter()
+            opts = _options(scene, options)
+            P = scene_parameters(scene)
+            # auto's compiled small-chain path runs generated C code, which prints nothing: redirecting
+            # fd 2 around it would cost more than a third of the rest of a short chain's solve
+            attempt = None if paths.needed(scene, P) else methods.quiet(scene, P, opts)
+            if attempt is not None:
+                return _result(scene, P, opts, attempt, attempt.verified, [], t0)
         with backend.captured_stderr() as chatter:
             try:
-                if getattr(scene, "is_packing", False):  # a [packing] scene: the network solver
+                if packing:  # a [packing] scene: the network solver
                     from .packing.solver import solve_packing
 
                     result = solve_packing(scene, **options)
                 else:
-                    result = _solve(scene, options)
+                    result = _solve(scene, P, opts, t0)
             except NoEquilibrium as exc:
                 failure = exc
             else:
@@ -77,8 +75,9 @@ def as_scene(scene) -> Scene:
                     f"not {type(scene).__name__}")
 
 
-def _solve(scene: Scene, options: dict) -> Result:
-    t0 = time.perf_counter()
+def _options(scene: Scene, options: dict) -> dict:
+    """The solve options: the scene's [solve] table with the keyword ``options`` of ``solve`` over it
+    (validated), ``start`` and ``guess`` (as a (w, T) pair) included."""
     start = options.pop("start", None)
     guess = options.pop("guess", None)
     if options:
@@ -92,11 +91,15 @@ def _solve(scene: Scene, options: dict) -> Result:
     if start is not None:
         if start not in ("expansion", "cold"):
             raise InvalidScene(f"start = {start!r}; allowed: expansion, cold", key="start")
-        opts = dict(opts, start=start)
-    method = opts["method"]
-    P = scene_parameters(scene)
+        opts["start"] = start
     if guess is not None:
-        opts = dict(opts, guess=_guess_state(guess, scene))
+        opts["guess"] = _guess_state(guess, scene)
+    return opts
+
+
+def _solve(scene: Scene, P: dict, opts: dict, t0: float) -> Result:
+    """Solve a chain scene (parameters ``P``, options from ``_options``; ``t0``: when the solve began (s))."""
+    method = opts["method"]
     entries = []
     try:
         if paths.needed(scene, P):
@@ -104,10 +107,10 @@ def _solve(scene: Scene, options: dict) -> Result:
         else:
             attempt = methods.run(method, scene, P, opts)
             verdict = attempt.verified or check(attempt.w, attempt.T, P, opts["tol"])
-        why, c, res = verdict.reason, verdict.contacts, verdict.residual
         if not verdict.ok:
-            info = dict(method=attempt.method, residual=res, iterations=attempt.iterations, model=attempt.model,
-                        status=verdict.status.name)
+            why = verdict.reason
+            info = dict(method=attempt.method, residual=verdict.residual, iterations=attempt.iterations,
+                        model=attempt.model, status=verdict.status.name)
             if verdict.status == Status.CONTACT_OPEN:
                 raise ContactLost(f"{attempt.method}: {why}", contact=verdict.worst, **info)
             raise ConvergenceError(f"{attempt.method} returned a state that fails verification: {why}",
@@ -122,11 +125,17 @@ def _solve(scene: Scene, options: dict) -> Result:
                 out.state, out.params = (last[0].w, last[0].T), last[1]
             return out
         raise
+    return _result(scene, P, opts, attempt, verdict, entries, t0)
+
+
+def _result(scene: Scene, P: dict, opts: dict, attempt, verdict, entries: list, t0: float) -> Result:
+    """The Result of an accepted attempt (its ``verdict``; ``entries``: the load path's, if any)."""
+    why, c = verdict.reason, verdict.contacts
     warnings = list(attempt.notes) + ([why] if why else []) + validity_warnings(scene, c, opts["validity"]) \
         + yielding.warnings(scene, P, c, attempt.T) + path_validity_warnings(entries, opts["validity"])
-    q = chain.chain_quantities(attempt.w, attempt.T, P, c)
+    q = Result.pending_quantities(attempt.w, attempt.T, P, c)  # computed when first read
     result = Result(scene=scene, converged=True, method=attempt.method, model=attempt.model,
-                    iterations=attempt.iterations, residual=res, wall_time=0.0, warnings=warnings,
+                    iterations=attempt.iterations, residual=verdict.residual, wall_time=0.0, warnings=warnings,
                     quantities=q, continuation=attempt.path, state=(attempt.w, attempt.T), params=P,
                     path=[e.to_dict() for e in entries], status=verdict.status.name)
     result.wall_time = time.perf_counter() - t0
@@ -153,11 +162,12 @@ def _guess_state(guess, scene) -> tuple:
 def validity_warnings(scene, c: dict, bound: float) -> list[str]:
     """One line when a contact leaves the small-strain / low-Biot range of MODEL.md (a/R above ``bound``)."""
     R = c["R"]
-    smaller = np.concatenate(([R[0]], np.minimum(R[:-1], R[1:]), [R[-1]]))
+    # (slices, not [R[0]]: building arrays from Python scalars costs more than the test on a short chain)
+    smaller = np.concatenate((R[:1], np.minimum(R[:-1], R[1:]), R[-1:]))
     ratio = c["a"] / smaller
-    j = int(np.argmax(ratio))
+    j = int(ratio.argmax())
     if ratio[j] > bound:
-        n_out = int(np.sum(ratio > bound))
+        n_out = int(np.count_nonzero(ratio > bound))
         return [f"outside the model's validity range: a/R up to {ratio[j]:.3g} (contact "
                 f"{contact_name(j, scene.n)}; {n_out} of {len(ratio)} contacts above the bound "
                 f"{bound:g}, set by solve.validity); small strain and low Biot number (2a/(pi R) << 1) are assumed"]

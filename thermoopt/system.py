@@ -19,6 +19,9 @@ from . import chain, implicit
 #: functions (MX) instead of one scalar expression graph (SX), to bound memory.
 SX_LIMIT = 50_000
 
+#: The Newton rootfinders stop when a step is at most this (inf-norm of the scaled unknowns): CasADi's abstolStep.
+ABSTOL_STEP = 1e-14
+
 
 class ChainSystem:
     """CasADi functions of a chain with ``n`` particles and the given perfect walls.
@@ -54,11 +57,11 @@ class ChainSystem:
         key = ("rf", plugin, tol, max_iter)
         if key not in self._cache:
             if plugin == "newton":
-                opts = {"abstol": tol, "abstolStep": 1e-14, "max_iter": max_iter, "linear_solver": "csparse",
+                opts = {"abstol": tol, "abstolStep": ABSTOL_STEP, "max_iter": max_iter, "linear_solver": "csparse",
                         "error_on_fail": False, "line_search": True}
             elif plugin == "fast_newton":
                 # no line search; used by ``auto`` from the expansion start, with fallbacks
-                opts = {"abstol": tol, "abstolStep": 1e-14, "max_iter": max_iter, "linear_solver": "csparse",
+                opts = {"abstol": tol, "abstolStep": ABSTOL_STEP, "max_iter": max_iter, "linear_solver": "csparse",
                         "error_on_fail": False}
             elif plugin == "kinsol":
                 opts = {"abstol": tol, "max_iter": max_iter, "strategy": "linesearch",

@@ -88,7 +88,10 @@ class Verdict:
     @property
     def ok(self):
         """True (per scene) where the state is accepted."""
-        return np.asarray(self.status) <= Status.AT_FLOOR if np.ndim(self.status) else self.status <= Status.AT_FLOOR
+        s = self.status
+        if isinstance(s, Status):  # one scene (asked on every solve: np.ndim costs more than the test)
+            return s <= Status.AT_FLOOR
+        return np.asarray(s) <= Status.AT_FLOOR if np.ndim(s) else s <= Status.AT_FLOOR
 
     @property
     def batched(self) -> bool:
@@ -110,11 +113,11 @@ class Verdict:
         if self.batched:
             raise ValueError("a batch verdict has one reason per scene: use verdict.at(i).reason")
         s, tol = self.status, self.tol
+        if s == Status.CONVERGED:  # the usual case, asked on every solve: nothing to format
+            return ""
         worst = max(self.residual, self.spread)
         what = "residual" if self.residual >= self.spread else "spread of the contact forces and heat flows"
         own = "of the answer's own force and heat flow"
-        if s == Status.CONVERGED:
-            return ""
         if s == Status.NOT_FINITE:
             return "the solver returned NaN or inf" if self.contacts is None else "the residual is not finite"
         if s == Status.CONTACT_OPEN:
@@ -159,14 +162,18 @@ def _pick(cond, a, b):
 
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")  # a bad state is judged, not warned about
-def check(w, T, P: dict, tol: float) -> Verdict:
-    """Judge the state (w (m), T (K)) of parameters ``P`` at tolerance ``tol`` (relative)."""
+def check(w, T, P: dict, tol: float, contacts: dict | None = None) -> Verdict:
+    """Judge the state (w (m), T (K)) of parameters ``P`` at tolerance ``tol`` (relative).
+
+    ``contacts``: the contact state of exactly this (w, T), where the method already evaluated it with the
+    same laws (``compiled`` does, with its Newton); the full per-particle residual is then judged from it
+    instead of being computed a second time. Without it, ``chain.contact_state`` computes it here."""
     w, T = np.asarray(w, dtype=float), np.asarray(T, dtype=float)
     finite = np.isfinite(w).all(0) & np.isfinite(T).all(0)
     if w.ndim == 1 and not finite:
         nan = math.nan
         return Verdict(Status.NOT_FINITE, math.inf, nan, nan, 0, nan, nan, tol, None, nan)
-    c = chain.contact_state(w, T, P)
+    c = chain.contact_state(w, T, P) if contacts is None else contacts
     F, Q, gamma = c["F"], c["Q"], c["gamma"]
     rF, rQ = chain.residual(w, T, P, c=c)
     F_s = F.max(0)  # forces are >= 0
@@ -175,25 +182,51 @@ def check(w, T, P: dict, tol: float) -> Verdict:
     res = per.max(0)
     spread = np.maximum((F_s - F.min(0)) / F_s, (Q.max(0) - Q.min(0)) / Q_s)
     g_min = gamma.min(0)
-    finite = finite & np.isfinite(res) & np.isfinite(spread)
     # the law says when a contact carries nothing (Hertz: overlap <= 0; Thornton-Ning: at or below its plastic set)
     is_open = chain.law_of(P).is_open(gamma, c["law_constants"])
     closed = ~is_open.any(0)
+    if w.ndim == 1:
+        return _judge_one(w, T, P, c, tol, per, res, spread, F_s, Q_s, g_min, bool(closed), is_open)
+    finite = finite & np.isfinite(res) & np.isfinite(spread)
     big = np.maximum(res, spread)
     passed = finite & closed & (big <= tol)
     above = finite & closed & ~passed
-    floor = math.nan if np.ndim(above) == 0 else np.full(np.shape(above), math.nan)
-    if above.any() if np.ndim(above) else above:
-        floor = _pick(above, chain.residual_floor(w, T, P, c, F_s=F_s, Q_s=Q_s), floor)
+    floor = np.full(np.shape(above), math.nan)
+    if above.any():
+        floor = np.where(above, chain.residual_floor(w, T, P, c, F_s=F_s, Q_s=Q_s), floor)
     at_floor = above & (big <= floor)
     # the first that holds, in this order, names the verdict
-    status = _pick(res >= spread, Status.RESIDUAL, Status.SPREAD)
+    status = np.where(res >= spread, Status.RESIDUAL, Status.SPREAD)
     for cond, name in ((at_floor, Status.IMPRECISE), (at_floor & (big <= FLOOR_LIMIT), Status.AT_FLOOR),
                        (passed, Status.CONVERGED), (~closed, Status.CONTACT_OPEN), (~finite, Status.NOT_FINITE)):
-        status = _pick(cond, name, status)
-    worst = _pick(closed, per.argmax(0), is_open.argmax(0))  # argmax finds a NaN first: the bad particle
-    res = _pick(finite, res, math.inf)
-    if np.ndim(status) == 0:
-        return Verdict(Status(int(status)), float(res), float(spread), float(floor), int(worst), float(F_s),
-                       float(Q_s), tol, c, float(g_min))
+        status = np.where(cond, name, status)
+    worst = np.where(closed, per.argmax(0), is_open.argmax(0))  # argmax finds a NaN first: the bad particle
+    res = np.where(finite, res, math.inf)
     return Verdict(status, res, spread, floor, worst, F_s, Q_s, tol, c, g_min)
+
+
+def _judge_one(w, T, P: dict, c: dict, tol: float, per, res, spread, F_s, Q_s, g_min, closed: bool,
+               is_open) -> Verdict:
+    """The verdict of one scene from check's reductions: the batch's tests and order, on Python numbers
+    (numpy's scalar machinery costs more than the tests themselves on a short chain).
+
+    (w, T) are finite here; ``res`` and ``spread`` may be NaN (numpy's maximum and max propagate it)."""
+    res, spread = float(res), float(spread)
+    finite = math.isfinite(res) and math.isfinite(spread)
+    big = res if res >= spread else spread  # used only where both are finite
+    floor = math.nan
+    if not finite:
+        status = Status.NOT_FINITE
+    elif not closed:
+        status = Status.CONTACT_OPEN
+    elif big <= tol:
+        status = Status.CONVERGED
+    else:
+        floor = chain.residual_floor(w, T, P, c, F_s=F_s, Q_s=Q_s)
+        if big <= floor:
+            status = Status.AT_FLOOR if big <= FLOOR_LIMIT else Status.IMPRECISE
+        else:
+            status = Status.RESIDUAL if res >= spread else Status.SPREAD
+    worst = int(per.argmax() if closed else is_open.argmax())  # argmax finds a NaN first: the bad particle
+    return Verdict(status, res if finite else math.inf, spread, float(floor), worst, float(F_s), float(Q_s), tol,
+                   c, float(g_min))

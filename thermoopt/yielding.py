@@ -52,9 +52,10 @@ def warnings(scene, P: dict, c: dict, T=None) -> list[str]:
     with np.errstate(invalid="ignore"):
         ratio = pressure_ratio(cached, c)
     over = np.isfinite(ratio) & (ratio > 1)
-    if not over.any():
+    n_over = int(np.count_nonzero(over))
+    if not n_over:
         return []
-    j = int(np.nanargmax(np.where(over, ratio, np.nan)))
+    j = int(np.where(over, ratio, -np.inf).argmax())  # the first largest of the contacts above p_y
     return [f"contacts beyond yield under the elastic law: Hertz's peak pressure p0 reaches {ratio[j]:.3g} p_y "
-            f"(contact {contact_name(j, scene.n)}; {int(over.sum())} of {len(ratio)} contacts above p_y); "
+            f"(contact {contact_name(j, scene.n)}; {n_over} of {len(ratio)} contacts above p_y); "
             f"[model] contact = \"thornton-ning\" models the plastic contacts"]
