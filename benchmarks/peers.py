@@ -72,11 +72,18 @@ def scipy_at_tolerance(ctx: Context, sc, method: str, tol: float, budget: float)
 
 def thermoopt_timed(sc: thermoopt.Scene, method: str, tol: float, budget: float) -> dict:
     """A thermoopt method's median end-to-end solve time (after one warm-up that builds its structure)."""
+    def once():
+        # scene -> force and heat, as scipy_root is timed: a Result computes its quantities on first access
+        r = thermoopt.solve(sc, method=method, tol=tol, on_failure="return")
+        if r.converged:
+            r.force, r.heat
+        return r
+
     with quiet_native():
         t0 = time.perf_counter()
-        thermoopt.solve(sc, method=method, tol=tol, on_failure="return")
+        once()
         first_time = time.perf_counter() - t0
-        t, n, r = timed(lambda: thermoopt.solve(sc, method=method, tol=tol, on_failure="return"), budget=budget)
+        t, n, r = timed(once, budget=budget)
     return {"time": t, "repeats": n, "first": first_time, "converged": bool(r.converged), "method": r.method,
             "force": float(r.force) if r.converged else None, "heat": float(r.heat) if r.converged else None,
             "residual": float(r.residual) if math.isfinite(r.residual) else None,

@@ -63,7 +63,7 @@ class Model:
 
     def has(self, *needs: str) -> bool:
         """True if the model offers everything a fast path needs (see ``fastpaths``)."""
-        return all(need in self.features for need in needs)
+        return self.features.issuperset(needs)  # (a set test in C: asked several times per solve)
 
 
 class ChainModel(Model):

@@ -57,7 +57,7 @@ class ContactLaw:
 
     def has(self, *capabilities: str) -> bool:
         """True if the law offers every one of ``capabilities`` (what a fast path declares it needs)."""
-        return all(cap in self.capabilities for cap in capabilities)
+        return self.capabilities.issuperset(capabilities)  # (a set test in C: asked several times per solve)
 
     # -- the law: overlap -> force, radius, energy, stiffness
     def force(self, gamma, c: ContactConstants):
