@@ -123,10 +123,12 @@ def check_result(scene: Scene, result) -> None:
     no_heat = scene.dT == 0 or scene.h_cold == 0 or scene.h_hot == 0
     Q_s = np.max(c["G"]) * np.max(T) if no_heat else np.max(np.abs(c["Q"]))
     res = max(np.max(np.abs(rF)) / F_s, np.max(np.abs(rQ)) / Q_s)
-    assert math.isclose(res, result.residual, rel_tol=1e-6, abs_tol=1e-300)
+    # two evaluations of one state's residual (here numpy's; a short chain's verdict is judged on the contact
+    # state its compiled Newton evaluated) agree to within the state's double-precision floor
+    floor = chain.residual_floor(w, T, P, F_s=F_s, Q_s=Q_s)
+    assert math.isclose(res, result.residual, rel_tol=1e-6, abs_tol=floor)
     spread = max(np.ptp(c["F"]) / F_s, np.ptp(c["Q"]) / Q_s)
     if max(res, spread) > tol:
-        floor = chain.residual_floor(w, T, P, F_s=F_s, Q_s=Q_s)
         assert max(res, spread) <= min(floor, 1e-6), f"residual {res:.3g} above tol {tol:.3g} and the floor"
         assert any("floor" in w_ for w_ in d["warnings"]), "a residual above tol is not reported"
     assert np.all(np.asarray(d["contacts"]["overlap"]) > 0), "an open contact was reported as an equilibrium"

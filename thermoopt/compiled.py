@@ -90,6 +90,7 @@ class Compiled:
         self.rootfinder = model.casadi.rootfinder("fast_newton", tol, max_iter)
         self.native = False
         self.calls = 0
+        self._may_go_native = native_enabled() and n <= NATIVE_MAX_N
         sizes, self._law_keys = _layout(model)
         ends = np.cumsum([m for _, m in sizes])
         self._slices = {k: slice(int(e - m), int(e)) for (k, m), e in zip(sizes, ends)}
@@ -115,8 +116,11 @@ class Compiled:
     def use_native(self, wait: float = 0.0) -> bool:
         """Switch to the generated C code if its build has finished (start it if it has not; wait up to
         ``wait`` s for it); True if the C code runs now. Call with ``casadi_lock`` held."""
-        if not self.native:
+        if not self.native and self._may_go_native:
             functions = native(self.model, wait)
+            build = _BUILDS.get(self.model)
+            if functions is None and (build is None or build.failed):  # no compiler, or it failed: never again
+                self._may_go_native = False
             if functions is not None:
                 start, step, state = functions
                 self._run_start = self._bind(start, (self._p,), self._z0)
@@ -132,7 +136,7 @@ class Compiled:
         Raises RuntimeError where a CasADi function fails (e.g. a singular Jacobian)."""
         with casadi_lock():
             self.calls += 1
-            if not self.native and self.calls >= NATIVE_AFTER:
+            if self._may_go_native and not self.native and self.calls >= NATIVE_AFTER:
                 self.use_native()
             self._p[:] = p
             _run(self._run_start)

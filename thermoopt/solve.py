@@ -41,7 +41,7 @@ def solve(scene: Scene | str | os.PathLike, **options) -> Result:
             opts = _options(scene, options)
             P = scene_parameters(scene)
             # auto's compiled small-chain path runs generated C code, which prints nothing: redirecting
-            # fd 2 around it would cost more than a third of the rest of a short chain's solve
+            # fd 2 around it would cost about 5 us, some 7 % of a short chain's solve
             attempt = None if paths.needed(scene, P) else methods.quiet(scene, P, opts)
             if attempt is not None:
                 return _result(scene, P, opts, attempt, attempt.verified, [], t0)
