@@ -37,6 +37,31 @@ class ContinuationPath:
         return plot_path(self, ax=ax)
 
 
+class PendingQuantities:
+    """The reported quantities of a verified state, not yet computed: a solve returns before they are
+    (for a short chain they cost about as much as the verified solve itself), and ``Result.quantities``
+    computes them once, on first access."""
+
+    __slots__ = ("w", "T", "P", "c")
+
+    def __init__(self, w, T, P: dict, c: dict):
+        self.w, self.T, self.P, self.c = w, T, P, c
+
+    def compute(self) -> dict:
+        return chain.chain_quantities(self.w, self.T, self.P, self.c)
+
+
+def _get_quantities(self) -> dict:
+    q = self.__dict__.get("_quantities", {})
+    if type(q) is PendingQuantities:
+        q = self.__dict__["_quantities"] = q.compute()
+    return q
+
+
+def _set_quantities(self, value) -> None:
+    self.__dict__["_quantities"] = value
+
+
 @dataclass
 class ResultBase(JsonOutput):
     """What a chain's ``Result`` and a packing's ``PackingResult`` share: the diagnostics of a solve.
@@ -68,10 +93,17 @@ class ResultBase(JsonOutput):
     status: str = "CONVERGED"
 
     def __getattr__(self, name):
-        q = self.__dict__.get("quantities", {})
+        if name.startswith("__") or "_quantities" not in self.__dict__:  # (copy and pickle probe before __init__)
+            raise AttributeError(name)
+        q = self.quantities
         if name in q:
             return q[name]
         raise AttributeError(name)
+
+    @staticmethod
+    def pending_quantities(w, T, P: dict, c: dict) -> "PendingQuantities":
+        """The quantities of the state (w (m), T (K)) with contact state ``c``, computed on first access."""
+        return PendingQuantities(w, T, P, c)
 
     @classmethod
     def failure(cls, scene, error: Exception, method: str, wall_time: float) -> "ResultBase":
@@ -96,6 +128,12 @@ class ResultBase(JsonOutput):
         """The summary's line on how the answer was found."""
         return (f"solved by {self.method} ({self.model} model) in {self.iterations} iterations, "
                 f"{self.wall_time * 1e3:.3g} ms, residual {self.residual:.2e}")
+
+
+# After @dataclass: the __init__ of every result assigns ``quantities`` through this property, which may
+# store a PendingQuantities (solve does) and turns it into the dict on first read.
+ResultBase.quantities = property(_get_quantities, _set_quantities,
+                                 doc="The reported quantities (dict), computed on first access.")
 
 
 @dataclass
@@ -185,3 +223,4 @@ class Result(ResultBase):
         from .sensitivity import sensitivity
 
         return sensitivity(self, quantity, parameter)
+

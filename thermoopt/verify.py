@@ -96,7 +96,10 @@ class Verdict:
     @property
     def ok(self):
         """True (per scene) where the state is accepted."""
-        return np.asarray(self.status) <= Status.AT_FLOOR if np.ndim(self.status) else self.status <= Status.AT_FLOOR
+        s = self.status
+        if isinstance(s, Status):  # one scene (asked on every solve: np.ndim costs more than the test)
+            return s <= Status.AT_FLOOR
+        return np.asarray(s) <= Status.AT_FLOOR if np.ndim(s) else s <= Status.AT_FLOOR
 
     @property
     def batched(self) -> bool:
@@ -115,14 +118,16 @@ class Verdict:
     @property
     def reason(self) -> str:
         """One line: why the state fails, or at which floor it was accepted; empty for a plain pass."""
+        s, tol = self.status, self.tol
+        if s is Status.CONVERGED:  # one scene that passed, asked on every solve: nothing to format
+            return ""
         if self.batched:
             raise ValueError("a batch verdict has one reason per scene: use verdict.at(i).reason")
-        s, tol = self.status, self.tol
+        if s == Status.CONVERGED:  # (a plain int status)
+            return ""
         worst = max(self.residual, self.spread)
         what = "residual" if self.residual >= self.spread else "spread of the contact forces and heat flows"
         own = "of the answer's own force and heat flow"
-        if s == Status.CONVERGED:
-            return ""
         if s == Status.NOT_FINITE:
             return "the solver returned NaN or inf" if self.contacts is None else "the residual is not finite"
         if s in (Status.CONTACT_OPEN, Status.INCOMPLETE) and self.detail:
@@ -171,13 +176,17 @@ def _pick(cond, a, b):
 
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")  # a bad state is judged, not warned about
-def check(w, T, P: dict, tol: float) -> Verdict:
-    """Judge the chain state (w (m), T (K)) of parameters ``P`` at tolerance ``tol`` (relative)."""
+def check(w, T, P: dict, tol: float, contacts: dict | None = None) -> Verdict:
+    """Judge the chain state (w (m), T (K)) of parameters ``P`` at tolerance ``tol`` (relative).
+
+    ``contacts``: the contact state of exactly this (w, T), where the method already evaluated it with the
+    same laws (``compiled`` does, with its Newton); the full per-particle residual is then judged from it
+    instead of being computed a second time. Without it, ``chain.contact_state`` computes it here."""
     w, T = np.asarray(w, dtype=float), np.asarray(T, dtype=float)
     finite = np.isfinite(w).all(0) & np.isfinite(T).all(0)
     if w.ndim == 1 and not finite:
         return not_finite(tol)
-    c = chain.contact_state(w, T, P)
+    c = chain.contact_state(w, T, P) if contacts is None else contacts
     F, Q, gamma = c["F"], c["Q"], c["gamma"]
     rF, rQ = chain.residual(w, T, P, c=c)
     F_s = F.max(0)  # forces are >= 0
@@ -213,8 +222,11 @@ def judge(per: np.ndarray, spread, is_open: np.ndarray, finite, tol: float, floo
     ``detail`` words the failing item (see ``Verdict``). Trailing axes: a batch.
     """
     res = per.max(0)
-    finite = finite & np.isfinite(res) & np.isfinite(spread)
     closed = ~is_open.any(0)
+    if np.ndim(res) == 0:
+        return _judge_one(per, res, spread, is_open, bool(closed), bool(finite), tol, floor_of, force_scale,
+                          heat_scale, contacts, overlap, bool(complete), detail)
+    finite = finite & np.isfinite(res) & np.isfinite(spread)
     big = np.maximum(res, spread)
     # complete is True for every chain: leave it out of the arithmetic (numpy's bool & a Python bool costs ~1 us)
     judged = finite & closed if complete is True else finite & closed & complete
@@ -239,3 +251,32 @@ def judge(per: np.ndarray, spread, is_open: np.ndarray, finite, tol: float, floo
         return Verdict(Status(int(status)), float(res), float(spread), float(floor), int(worst),
                        float(force_scale), float(heat_scale), tol, contacts, float(overlap), detail)
     return Verdict(status, res, spread, floor, worst, force_scale, heat_scale, tol, contacts, overlap, detail)
+
+
+def _judge_one(per: np.ndarray, res, spread, is_open: np.ndarray, closed: bool, finite: bool, tol: float,
+               floor_of: Callable[[], Any], force_scale, heat_scale, contacts: Any, overlap, complete: bool,
+               detail: str) -> Verdict:
+    """``judge`` for one state: the same tests in the same order, on Python numbers (on a short chain
+    numpy's scalar machinery costs more than the tests themselves). ``res`` and ``spread`` may be NaN
+    (numpy's max and maximum propagate it); the first test that holds names the verdict."""
+    res, spread = float(res), float(spread)
+    finite = finite and math.isfinite(res) and math.isfinite(spread)
+    big = res if res >= spread else spread  # used only where both are finite
+    floor = math.nan
+    if not finite:
+        status = Status.NOT_FINITE
+    elif not complete:
+        status = Status.INCOMPLETE
+    elif not closed:
+        status = Status.CONTACT_OPEN
+    elif big <= tol:
+        status = Status.CONVERGED
+    else:
+        floor = float(floor_of())
+        if big <= floor:
+            status = Status.AT_FLOOR if big <= FLOOR_LIMIT else Status.IMPRECISE
+        else:
+            status = Status.RESIDUAL if res >= spread else Status.SPREAD
+    worst = int(per.argmax() if closed else is_open.argmax())  # argmax finds a NaN first: the bad particle
+    return Verdict(status, res if finite else math.inf, spread, floor, worst, float(force_scale),
+                   float(heat_scale), tol, contacts, float(overlap), detail)
