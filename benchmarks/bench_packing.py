@@ -9,8 +9,10 @@ row is the median wall time of ``thermoopt.solve`` over ``--repeat`` runs
 (a fresh scene each run; the verification and stability check included),
 with its method, iterations, residual and rattlers. Random rows: a jammed
 packing from ``thermoopt.packing.random.random_packing`` (spheropack's
-Lubachevsky-Stillinger, radii spread 10 %, seed 1), generated once per run
-(not timed), solved ``--repeat`` times.
+Lubachevsky-Stillinger, radii spread 10 %, seed 1), generated once and cached
+by ``benchmarks.packings.random_packing_cached`` (not timed), solved
+``--repeat`` times; ``--random-sizes`` picks the sizes (the cache holds 1e3 and
+1e4 after ``python -m benchmarks.packings``).
 """
 from __future__ import annotations
 
@@ -51,12 +53,13 @@ def run(sizes: dict, repeat: int) -> list[list]:
 
 
 def run_random(sizes, repeat: int) -> list[list]:
-    from thermoopt.packing.random import random_packing
     from thermoopt.packing.scene import PackingScene
+
+    from .packings import random_packing_cached
 
     rows = []
     for n in sizes:
-        p = random_packing(n, 1e-3, spread=0.1, seed=1, method="ls")
+        p, _ = random_packing_cached(n)
         times, r = [], None
         for _ in range(repeat):
             s = PackingScene.from_packing(p, LOAD)
@@ -75,11 +78,13 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="N = 1,000 only")
     ap.add_argument("--no-random", action="store_true", help="lattices only (random packings need spheropack)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per row (median reported)")
+    ap.add_argument("--random-sizes", type=int, nargs="+", default=list(RANDOM_SIZES),
+                    help=f"random packing sizes (default {' '.join(map(str, RANDOM_SIZES))}; --quick: the first)")
     args = ap.parse_args(argv)
     sizes = {1_000: SIZES[1_000]} if args.quick else SIZES
     rows = run(sizes, args.repeat)
     if not args.no_random:
-        rows += run_random(RANDOM_SIZES[:1] if args.quick else RANDOM_SIZES, args.repeat)
+        rows += run_random(args.random_sizes[:1] if args.quick else args.random_sizes, args.repeat)
     head = ["N", "packing", "method", "iterations", "residual", "rattlers", "median s", "target s", "met"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))

@@ -116,7 +116,8 @@ def write_input(packing, H: float, workdir, *, t_cold: float = T_COLD, t_hot: fl
     work = Path(workdir)
     work.mkdir(parents=True, exist_ok=True)
     R = float(np.mean(packing.radii))
-    ts = time_scales(mat.E, mat.nu, mat.k, R, 1.0 - H / packing.H0, DENSITY, CP)
+    # the smallest sphere has the highest contact frequency (k ~ R, m ~ R^3) and the shortest thermal time
+    ts = time_scales(mat.E, mat.nu, mat.k, float(np.min(packing.radii)), 1.0 - H / packing.H0, DENSITY, CP)
     x = np.array(packing.centres, dtype=float)
     x[:, 2] *= H / packing.H0
     rmax = float(np.max(packing.radii))
@@ -200,8 +201,12 @@ unfix st
 if "{'${rFc}'} < {_g(tol)} && {'${rFh}'} < {_g(tol)} && {'${rTv}'} < {_g(tol)}" then "jump SELF done"
 next it
 jump SELF loop
+# reached only when the loop ran out (next skips the jump): not converged
+print "NOTCONVERGED step $(step)"
+jump SELF end
 label done
 print "DONE step $(step)"
+label end
 """
     inp = work / "in.thermo"
     inp.write_text(text)
@@ -297,28 +302,41 @@ def network_heat(q: dict, g: np.ndarray, wall: np.ndarray, t_cold: float, t_hot:
 
 
 # ------------------------------------------------------------------ the comparison
-def run_liggghts(packing, H: float, workdir, timeout: float, alpha: float = 0.0, tol: float = TOL) -> dict:
-    """Run LIGGGHTS on ``packing``; the converged state read back, with wall time (s) and history."""
-    info = write_input(packing, H, workdir, alpha=alpha, tol=tol)
+def run_liggghts(packing, H: float, workdir, timeout: float, alpha: float = 0.0, tol: float = TOL,
+                 max_chunks: int = 300) -> dict:
+    """Run LIGGGHTS on ``packing``; the converged state read back, with wall time (s) and history.
+
+    It stops at convergence, after ``max_chunks`` chunks, or when killed at ``timeout`` (s); in the
+    last two cases ``converged`` is False and the state is that of the last finished chunk."""
+    info = write_input(packing, H, workdir, alpha=alpha, tol=tol, max_chunks=max_chunks)
     exe = shutil.which("liggghts")
     if exe is None:
         raise RuntimeError("liggghts is not on PATH (Debian: apt-get install liggghts)")
     t0 = time.perf_counter()
     # unbuffered, or an MPI_ABORT swallows LIGGGHTS' own ERROR line
     cmd = ([shutil.which("stdbuf"), "-o0", "-e0"] if shutil.which("stdbuf") else []) + [exe]
-    proc = subprocess.run(cmd + ["-in", info["input"].name, "-log", "log.liggghts"], cwd=workdir,
-                          capture_output=True, text=True, timeout=timeout)
+    try:
+        proc = subprocess.run(cmd + ["-in", info["input"].name, "-log", "log.liggghts"], cwd=workdir,
+                              capture_output=True, text=True, timeout=timeout)
+        out, timed_out = proc.stdout, False
+    except subprocess.TimeoutExpired as exc:
+        # run() has killed it; the dumps hold the last finished chunk, which is reported as not converged
+        raw = exc.stdout or b""
+        out, timed_out, proc = raw.decode(errors="replace") if isinstance(raw, bytes) else raw, True, None
     wall = time.perf_counter() - t0
-    if proc.returncode != 0 or "ERROR" in proc.stdout:
-        tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-15:])
+    if proc is not None and (proc.returncode != 0 or "ERROR" in out):
+        tail = "\n".join((out + proc.stderr).splitlines()[-15:])
         raise RuntimeError(f"liggghts failed (rc {proc.returncode}):\n{tail}")
-    hist = read_conv(proc.stdout)
-    thermo = read_thermo(proc.stdout)
-    done = re.search(r"^DONE step (\d+)", proc.stdout, re.M)
+    hist = read_conv(out)
+    thermo = read_thermo(out)
+    done = None if timed_out else re.search(r"^DONE step (\d+)", out, re.M)
+    ran_out = re.search(r"^NOTCONVERGED step (\d+)", out, re.M)
     atoms = read_last(Path(workdir) / "atoms.dump")
     pairs = read_last(Path(workdir) / "pairs.dump")
     return {"info": info, "wall_time": wall, "history": hist, "converged": done is not None,
-            "steps": int(done.group(1)) if done else (int(hist[-1]["step"]) if hist else 0),
+            "timed_out": timed_out,
+            "steps": int(done.group(1)) if done else int(ran_out.group(1)) if ran_out else
+            (int(hist[-1]["step"]) if hist else 0),
             "atoms": atoms, "pairs": pairs, "thermo": thermo}
 
 
@@ -433,11 +451,11 @@ def _rows(c: dict) -> list[tuple[str, str]]:
     wdev = np.abs(c["wall_lg"] - c["wall_ours"]) / np.maximum(c["wall_ours"], 1e-300)
     lr = c["law_ratio"]
     return [
-        ("thermoopt wall time (s, median of 3)", f"{c['t_ours']:.2f}"),
+        ("thermoopt wall time (s, median)", f"{c['t_ours']:.2f}"),
         ("LIGGGHTS wall time (s, one run)", f"{c['t_lg']:.1f}"),
         ("LIGGGHTS / thermoopt wall time", f"{c['t_lg'] / c['t_ours']:.0f}"),
-        ("LIGGGHTS steps to < 1e-6 per 1e4 steps" + ("" if c["converged_lg"] else " (NOT reached)"),
-         f"{c['steps']}"),
+        ("LIGGGHTS steps to < 1e-6 per 1e4 steps",
+         f"{c['steps']}" + ("" if c["converged_lg"] else " (NOT reached)")),
         ("LIGGGHTS time step (s)", f"{c['dt']:.3g}"),
         ("mass scaling (density)", "1 (real masses)"),
         ("heat-capacity scaling", f"{c['cp_scale']:.3g}"),
@@ -579,16 +597,296 @@ def markdown(c: dict) -> str:
             "order 1e7 steps, so the temperatures would need about 1e9 to 1e10 steps to settle.", ""]
     return "\n".join(out)
 
+# ------------------------------------------------------------------ random packings
+RANDOM_SECTION = "## Against a DEM route on random packings (LIGGGHTS)"
+RANDOM_SIZES = (100, 250, 500)
+RANDOM_CHART = "dem_random_cost.png"
 
-def write_section(md: str, path) -> None:
-    """Replace (or append) only this benchmark's section of ``path``; other sections are not touched."""
+
+def random_scene(n: int, alpha: float = 0.0):
+    """The issue's random packing of ``n`` spheres (``benchmarks.packings``: LS, radii +-10 %, periodic
+    sides, cached) as a scene at eps = ``EPS``, ``T_COLD`` / ``T_HOT`` (K), perfect walls; ``alpha``
+    (1/K) replaces SS304's expansion coefficient. Returns the scene and the packing's cache record."""
+    import dataclasses
+
+    from thermoopt.materials import Material
+    from thermoopt.packing.scene import PackingScene
+
+    from .packings import random_packing_cached
+
+    p, record = random_packing_cached(n, log=lambda *_: None)
+    m = LIBRARY["SS304"]
+    mat = Material(E=m.E, nu=m.nu, k=m.k, alpha=alpha, name="SS304" if alpha == m.alpha else "SS304, alpha 0")
+    p = dataclasses.replace(p, materials=(mat,), names=(mat.name,))
+    return PackingScene.from_packing(p, {"strain": EPS, "t_cold": T_COLD, "t_hot": T_HOT}), record
+
+
+class _OutOfTime(Exception):
+    pass
+
+
+def _alarm(signum, frame):
+    raise _OutOfTime
+
+
+def _solve_timed(n: int, alpha: float, repeat: int, budget: float = 20.0, limit: float = 300.0):
+    """thermoopt on the random packing: (result or None, median wall time s, runs, failure text or '').
+
+    Solves ``repeat`` times, or once when the first solve takes longer than ``budget`` (s): the
+    machine is shared, and a slow solve's median says little more than one run. A solve still
+    running after ``limit`` (s) is stopped (SIGALRM, main thread) and recorded as a failure."""
+    import signal
+
+    times, r = [], None
+    for _ in range(repeat):
+        if times and times[0] > budget:
+            break
+        s, _ = random_scene(n, alpha)
+        t = time.perf_counter()
+        old = signal.signal(signal.SIGALRM, _alarm)
+        signal.setitimer(signal.ITIMER_REAL, limit)
+        try:
+            r = thermoopt.solve(s)
+        except _OutOfTime:
+            return None, time.perf_counter() - t, 1, f"no answer within {limit:.0f} s (stopped)"
+        except Exception as exc:  # a failure is a result of the benchmark: recorded, not hidden
+            return None, time.perf_counter() - t, 1, f"{type(exc).__name__}: {str(exc).splitlines()[0][:160]}"
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, old)
+        times.append(time.perf_counter() - t)
+        if not r.converged:
+            return None, times[-1], 1, f"not converged: {r.message}"
+    return r, statistics.median(times), len(times), ""
+
+
+def compare_random(sizes=RANDOM_SIZES, timeout: float = 300.0, workdir=None, repeat: int = 3,
+                   alphas=(0.0, LIBRARY["SS304"].alpha), log=print, solve_limit: float = 300.0) -> dict:
+    """thermoopt (median of ``repeat`` solves, each stopped after ``solve_limit`` s) and LIGGGHTS (one
+    run, at most ``timeout`` s) on the cached random packing at each size, for each ``alphas`` (1/K);
+    a failure of either route is recorded."""
+    work = Path(workdir or tempfile.mkdtemp(prefix="thermoopt-dem-random-"))
+    cases = []
+    for n in sizes:
+        for alpha in alphas:
+            label = f"N = {n}" + ("" if alpha == 0.0 else ", SS304 alpha")
+            s, record = random_scene(n, alpha)
+            r, t_ours, runs, failure = _solve_timed(n, alpha, repeat, limit=solve_limit)
+            log(f"{label}: thermoopt {t_ours:.2f} s {failure or 'ok'}; LIGGGHTS ...")
+            try:
+                lg = run_liggghts(s.packing, s.H, work / f"n{n}-alpha{alpha:g}", timeout, alpha=alpha,
+                                  max_chunks=1_000_000)  # the time bound stops it
+            except RuntimeError as exc:
+                lg, lg_failure = None, str(exc).splitlines()[0]
+            else:
+                lg_failure = ""
+            load = os.getloadavg()
+            case = {"label": label, "n": n, "alpha": alpha, "t_ours": t_ours, "runs": runs, "failure": failure,
+                    "lg_failure": lg_failure, "load": load, "generation_s": record["seconds"]}
+            if lg is not None:
+                case.update(t_lg=lg["wall_time"], steps=lg["steps"], converged_lg=lg["converged"],
+                            dt=lg["info"]["dt"], cp_scale=lg["info"]["cp_scale"])
+            if r is not None and lg is not None:
+                case.update(_case(label, alpha, r, t_ours, lg, s.packing), n=n, load=load, failure="", runs=runs,
+                            lg_failure="", generation_s=record["seconds"], contact_sets=_contact_sets(r, lg))
+            log(f"{label}: LIGGGHTS {case.get('t_lg', float('nan')):.1f} s, {case.get('steps')} steps "
+                f"{lg_failure or ''}")
+            cases.append(case)
+    return {"cases": cases, "workdir": str(work), "timeout": timeout, "solve_limit": solve_limit}
+
+
+def _contact_sets(r, lg: dict) -> dict:
+    """Pair contacts in one route's set only (LIGGGHTS' with a nonzero force), and the largest force
+    (N) such a contact carries in the route that has it."""
+    q = r.quantities
+    wall = q["contact_j"] < 0
+    ours = {(min(a, b), max(a, b)): f for a, b, f in zip(q["contact_i"][~wall], q["contact_j"][~wall],
+                                                        q["contact_force"][~wall])}
+    pr = lg["pairs"]
+    fl = np.sqrt(pr["c_pl[4]"]**2 + pr["c_pl[5]"]**2 + pr["c_pl[6]"]**2)
+    theirs = {(min(a, b), max(a, b)): f for a, b, f in
+              zip(pr["c_pl[1]"].astype(int) - 1, pr["c_pl[2]"].astype(int) - 1, fl) if f > 0}
+    only_ours, only_theirs = set(ours) - set(theirs), set(theirs) - set(ours)
+    return {"only_ours": len(only_ours), "only_theirs": len(only_theirs),
+            "max_only_ours": max((ours[c] for c in only_ours), default=0.0),
+            "max_only_theirs": max((theirs[c] for c in only_theirs), default=0.0)}
+
+
+def random_table(c: dict) -> tuple[list[str], list[list[str]]]:
+    """Header and rows, one column per case; a route that failed says so in its rows."""
+    per = []
+    for case in c["cases"]:
+        rows = [("spheres (LS packing, generated once in s)", f"{case['n']} ({case['generation_s']:.1f})"),
+                ("thermoopt solves timed (median)", f"{case['runs']}"),
+                ("thermoopt", "converged" if not case["failure"] else f"FAILED after {case['t_ours']:.1f} s: "
+                 f"{case['failure']}"),
+                ("LIGGGHTS", "ran" if not case["lg_failure"] else f"FAILED: {case['lg_failure']}")]
+        if "F_ours" in case:
+            rows += _rows(case)
+            cs, fo = case["contact_sets"], case["f_ours"]
+            rows += [("pair contacts only in thermoopt's / only in LIGGGHTS' set",
+                      f"{cs['only_ours']} / {cs['only_theirs']}"),
+                     ("  the largest force such a contact carries / mean F",
+                      f"{cs['max_only_ours'] / fo.mean():.1e} / {cs['max_only_theirs'] / fo.mean():.1e}"),
+                     ("rattlers (thermoopt)", f"{case['rattlers']}")]
+        elif "t_lg" in case:
+            rows += [("LIGGGHTS wall time (s, one run)", f"{case['t_lg']:.1f}"),
+                     ("LIGGGHTS steps to < 1e-6 per 1e4 steps",
+                      f"{case['steps']}" + ("" if case["converged_lg"] else " (NOT reached)")),
+                     ("LIGGGHTS time step (s)", f"{case['dt']:.3g}"),
+                     ("heat-capacity scaling", f"{case['cp_scale']:.3g}")]
+        if "t_lg" in case:
+            rows.append(("LIGGGHTS steps per second", f"{case['steps'] / case['t_lg']:.0f}"))
+        rows.append(("load average (1, 5, 15 min) after the case", ", ".join(f"{v:.2f}" for v in case["load"])))
+        per.append(dict(rows))
+    labels = []
+    for d in per:
+        labels += [k for k in d if k not in labels]
+    head = ["quantity"] + [case["label"] for case in c["cases"]]
+    return head, [[k] + [d.get(k, "") for d in per] for k in labels]
+
+
+def random_chart(c: dict, path) -> None:
+    """Cost against N for both routes, LIGGGHTS' step count, and the per-contact forces of the largest N."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 4.6))
+    for alpha, mark in ((0.0, "o"), (LIBRARY["SS304"].alpha, "s")):
+        cs = [x for x in c["cases"] if x["alpha"] == alpha]
+        if not cs:
+            continue
+        tag = "alpha = 0" if alpha == 0.0 else "SS304 alpha"
+        ok = [x for x in cs if not x["failure"]]
+        bad = [x for x in cs if x["failure"]]
+        ax1.loglog([x["n"] for x in ok], [x["t_ours"] for x in ok], mark + "-", color="C0",
+                   label=f"thermoopt, median solve ({tag})")
+        if bad:
+            ax1.loglog([x["n"] for x in bad], [x["t_ours"] for x in bad], "x", color="C0", ms=10,
+                       label=f"thermoopt FAILED, time to failure ({tag})")
+        lg = [x for x in cs if "t_lg" in x]
+        ax1.loglog([x["n"] for x in lg], [x["t_lg"] for x in lg], mark + "--", color="C3",
+                   label=f"LIGGGHTS to 1e-6 per 1e4 steps ({tag})")
+        ax2.loglog([x["n"] for x in lg], [x["steps"] for x in lg], mark + "--", color="C3", label=tag)
+    ax1.set_xlabel("spheres N")
+    ax1.set_ylabel("wall time (s)")
+    ax1.set_title("cost against N (shared 2-core machine)", fontsize=10)
+    ax1.legend(fontsize=7)
+    ax2.set_xlabel("spheres N")
+    ax2.set_ylabel("LIGGGHTS steps")
+    ax2.set_title("LIGGGHTS steps to the criterion", fontsize=10)
+    ax2.legend(fontsize=7)
+    done = [x for x in c["cases"] if "f_ours" in x and x["alpha"] == 0.0] or [x for x in c["cases"] if "f_ours" in x]
+    if done:
+        x = max(done, key=lambda d: d["n"])
+        ax3.scatter(x["f_ours"], x["f_lg"], s=6, color="C0", label=f"pair contacts ({len(x['f_ours'])})")
+        ax3.scatter(x["wall_ours"], x["wall_lg"], s=12, marker="x", color="C3",
+                    label=f"wall contacts ({len(x['wall_ours'])})")
+        hi = 1.05 * max(x["f_ours"].max(), x["wall_ours"].max())
+        ax3.plot([0, hi], [0, hi], "k-", lw=0.6)
+        ax3.set_title(f"per-contact force, {x['label']}", fontsize=10)
+        ax3.legend(fontsize=7)
+    ax3.set_xlabel("thermoopt contact force (N)")
+    ax3.set_ylabel("LIGGGHTS contact force (N)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _slope(ns, ts) -> float:
+    """Least-squares exponent b of t ~ N^b (NaN with fewer than two sizes)."""
+    if len(ns) < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(ns), np.log(ts), 1)[0])
+
+
+def random_notes(c: dict) -> list[str]:
+    """The reading of a random-packing run, every number taken from ``c``."""
+    cases = c["cases"]
+    both = [x for x in cases if "F_ours" in x]
+    notes = ["Reading the numbers:", ""]
+    zero = [x for x in cases if x["alpha"] == 0.0]
+    ok = [x for x in zero if not x["failure"]]
+    lg = [x for x in zero if "t_lg" in x]
+    if lg:
+        ratio = ", ".join(f"{x['t_lg'] / x['t_ours']:.0f} at N = {x['n']}" for x in zero if "t_lg" in x and
+                          not x["failure"])
+        notes.append(f"- **Cost**: LIGGGHTS over thermoopt wall time: {ratio or 'no size where both ran'}. "
+                     f"Fitted growth t ~ N^b over these sizes: thermoopt b = {_slope([x['n'] for x in ok], [x['t_ours'] for x in ok]):.2f}, "
+                     f"LIGGGHTS b = {_slope([x['n'] for x in lg], [x['t_lg'] for x in lg]):.2f} (its steps "
+                     f"b = {_slope([x['n'] for x in lg], [x['steps'] for x in lg]):.2f}: the slowest mode of a "
+                     "taller packing takes more steps, and each step costs O(N)).")
+    failed = [x for x in cases if x["failure"]]
+    if failed:
+        notes.append("- **thermoopt failures** (main's packing solver; a faster one is being written on "
+                     "another branch and this benchmark runs unchanged with it): " +
+                     "; ".join(f"{x['label']}: {x['failure']}" for x in failed) + ".")
+    slow = [x for x in cases if "t_lg" in x and not x["converged_lg"]]
+    if slow:
+        notes.append("- **LIGGGHTS did not reach the criterion** within the time bound at: " +
+                     ", ".join(f"{x['label']} ({x['steps']} steps)" for x in slow) +
+                     "; its numbers there are those of the last finished chunk.")
+    if both:
+        only = sum(x["contact_sets"]["only_ours"] + x["contact_sets"]["only_theirs"] for x in both)
+        pairs = sum(x["pairs_ours"] for x in both)
+        worst = max(max(x["contact_sets"]["max_only_ours"], x["contact_sets"]["max_only_theirs"]) /
+                    x["f_ours"].mean() for x in both)
+        corr = min(float(np.corrcoef(x["f_ours"], x["f_lg"])[0, 1]) for x in both)
+        dF = max(abs(rel(x["F_hot_lg"], x["F_ours"])) for x in both)
+        notes.append(f"- **Force network**: {only} of {pairs} thermoopt pair contacts (all sizes) are in one "
+                     f"contact set only, the largest of them carrying {worst:.1e} of the mean contact force; "
+                     f"the matched contacts' forces correlate to at least {corr:.6f} and the hot-wall forces "
+                     f"differ by at most {dF:.1e} (relative). A random packing has weak contacts and "
+                     "near-contacts that a DEM run still creeping can open or close: the contact sets are "
+                     "equal only where the DEM run has settled.")
+        lo = min(float(x["law_ratio"].min()) for x in both)
+        hi = max(float(x["law_ratio"].max()) for x in both)
+        qr = [x["Q_lg"] / x["Q_ours"] for x in both]
+        tl = max(x["T_diff_law"] for x in both)
+        to = max(x["T_diff"] for x in both)
+        notes.append(f"- **Conduction law**: LIGGGHTS' conductance over MODEL.md's 2 a k* runs from {lo:.4f} "
+                     f"to {hi:.4f} per contact (sqrt(2 pi) = {math.sqrt(2 * math.pi):.4f} less O(gamma/R), the "
+                     "intersection circle of the undeformed spheres against Hertz's a; see the FCC section), so "
+                     f"its heat flow is {min(qr):.3f} to {max(qr):.3f} times ours and its temperatures differ by "
+                     f"up to {to:.2e} K. Re-solving the heat on thermoopt's network with LIGGGHTS' exact "
+                     f"conductances brings its temperatures to within {tl:.2e} K: the gap is the law, not "
+                     "the network.")
+    return notes
+
+
+def random_markdown(c: dict, notes: list[str]) -> str:
+    """The section RANDOM_SECTION: the table, the chart and ``notes`` (the reading of this run's numbers)."""
+    head, rows = random_table(c)
+    out = [RANDOM_SECTION, "",
+           "Generated by `python -m benchmarks.dem --random " + " ".join(str(x["n"]) for x in c["cases"]
+                                                                   if x["alpha"] == 0.0) +
+           "` (LIGGGHTS 3.8.0 from Debian, 1 MPI rank, one run per case, at most "
+           f"{c['timeout']:.0f} s; thermoopt the median of up to 3 solves, one when a solve takes over 20 s). The packings are the random ones of "
+           "\"Random packings for the benchmarks\" (spheropack LS, SS304, R = 1 mm, radii +-10 %, periodic "
+           f"sides), at eps = {EPS}, {T_COLD:g} K / {T_HOT:g} K, perfect walls; LIGGGHTS starts from the "
+           "affinely compressed packing and is time-stepped until the relative changes of both wall forces "
+           f"and of every temperature (over dT) are below {TOL:g} over {CHUNK} steps. The input, the "
+           "walls, the damping and the conduction laws are those of the FCC comparison above. Masses "
+           "are real (no density scaling); the heat capacity is scaled as in the table. Wall times on a "
+           "shared 2-core machine, with the load beside them: read the ratios, not the digits.", "",
+           "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    out += ["", f"![cost against N, LIGGGHTS steps, per-contact forces](img/{RANDOM_CHART})", ""]
+    out += notes + [""]
+    return "\n".join(out)
+
+
+
+def write_section(md: str, path, section: str = SECTION) -> None:
+    """Replace (or append) only the section titled ``section`` of ``path``; other sections are not touched."""
     p = Path(path)
     text = p.read_text() if p.exists() else "# Benchmarks\n"
-    start = text.find(SECTION)
+    start = text.find(section + "\n")
     if start < 0:
         text = text.rstrip("\n") + "\n\n" + md
     else:
-        nxt = text.find("\n## ", start + len(SECTION))
+        nxt = text.find("\n## ", start + len(section))
         text = text[:start] + md + (text[nxt + 1:] if nxt >= 0 else "")
     p.write_text(text.rstrip("\n") + "\n")
 
@@ -599,7 +897,14 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=600.0, help="LIGGGHTS wall-time bound per run (s)")
     ap.add_argument("--workdir", default=None, help="where LIGGGHTS writes (default: a temporary directory)")
     ap.add_argument("--no-docs", action="store_true", help="print only; do not write docs/")
+    ap.add_argument("--solve-limit", type=float, default=300.0,
+                    help="with --random: stop a thermoopt solve after this many s and record it as failed")
+    ap.add_argument("--replot", metavar="FILE.pkl", help="with --random: rewrite the docs from a run's record")
+    ap.add_argument("--random", type=int, nargs="*", metavar="N",
+                    help=f"random packings of these sizes instead of the FCC one (default {RANDOM_SIZES})")
     args = ap.parse_args(argv)
+    if args.random is not None:
+        return main_random(args)
     c = compare(tuple(args.cells), args.timeout, args.workdir)
     head, rows = table(c)
     print(f"{head[0]:64s} " + " ".join(f"{h:>26s}" for h in head[1:]))
@@ -609,6 +914,28 @@ def main(argv=None) -> int:
     if not args.no_docs:
         chart(c, ROOT / "docs" / "img" / "dem_vs_thermoopt.png")
         write_section(markdown(c), ROOT / "docs" / "benchmarks.md")
+    return 0
+
+
+def main_random(args) -> int:
+    import pickle
+
+    if args.replot:  # the docs again from a finished run's record, without running anything
+        c = pickle.loads(Path(args.replot).read_bytes())
+    else:
+        sizes = tuple(args.random) or RANDOM_SIZES
+        c = compare_random(sizes, args.timeout, args.workdir, solve_limit=args.solve_limit)
+        record = Path(c["workdir"]) / "compare.pkl"
+        record.write_bytes(pickle.dumps(c))
+        print(f"record of the run: {record} (--replot it)")
+    head, rows = random_table(c)
+    print(f"{head[0]:60s} " + " ".join(f"{h:>24s}" for h in head[1:]))
+    for r in rows:
+        print(f"{r[0]:60s} " + " ".join(f"{v:>24s}" for v in r[1:]))
+    print(f"LIGGGHTS files in {c['workdir']}")
+    if not args.no_docs:
+        random_chart(c, ROOT / "docs" / "img" / RANDOM_CHART)
+        write_section(random_markdown(c, random_notes(c)), ROOT / "docs" / "benchmarks.md", RANDOM_SECTION)
     return 0
 
 
