@@ -1,4 +1,4 @@
-"""``python -m benchmarks.dem [--cells 4 4 4] [--timeout 600]``: thermoopt's direct solve against LIGGGHTS.
+"""``python -m benchmarks.dem [--cells 4 4 4 | --random 100 250 500] [--timeout 600]``: thermoopt against LIGGGHTS.
 
 The same packing (FCC of SS304 spheres, R = 1 mm, radii shrunk by a seeded
 uniform fraction in [0, 0.2 %) so that the force network is uneven; periodic
@@ -27,6 +27,13 @@ What LIGGGHTS cannot do, and what is done instead:
 - Frictionless: ``tangential no_history`` with friction 0 (no tangential
   force at all); the normal dashpot (restitution ``RESTITUTION``) and a
   global ``fix viscous`` settle it.
+
+``--random N ...`` compares the two routes on the random packings of
+``benchmarks.packings`` (spheropack LS, radii +-10 %, cached) instead, at each
+size with alpha = 0 and with SS304's alpha, and charts the cost against N
+(section ``RANDOM_SECTION`` of docs/benchmarks.md, ``docs/img/dem_random_cost.png``).
+A route that fails (thermoopt's solve, or LIGGGHTS not reaching the criterion
+within ``--timeout``) is recorded as such in the table, not dropped.
 
 The DEM run lives in benchmarks/ only; the tests exercise the writer and the
 parser with no LIGGGHTS.
@@ -386,15 +393,8 @@ def _case(label: str, alpha: float, r, t_ours: float, lg: dict, p) -> dict:
     touch = z_lg < R_lg
     hc = 4.0 * k * kw / (k + kw) * np.sqrt(math.pi * np.clip(R_lg**2 - z_lg**2, 0.0, None))
     Q_lg = float(np.sum(np.where(touch, hc * (T_lg - T_COLD), 0.0)))
-    # per-contact forces matched by particle pair (LIGGGHTS ids are thermoopt's index + 1)
     wall = q["contact_j"] < 0
-    ours = {(min(a, b), max(a, b)): f for a, b, f in zip(q["contact_i"][~wall], q["contact_j"][~wall],
-                                                        q["contact_force"][~wall])}
-    fl = np.sqrt(pr["c_pl[4]"]**2 + pr["c_pl[5]"]**2 + pr["c_pl[6]"]**2)
-    theirs = {}
-    for a, b, f in zip(pr["c_pl[1]"].astype(int) - 1, pr["c_pl[2]"].astype(int) - 1, fl):
-        if f > 0:
-            theirs[(min(a, b), max(a, b))] = f
+    ours, theirs = pair_forces(q, pr)
     both = sorted(set(ours) & set(theirs))
     fo = np.array([ours[c] for c in both])
     ft = np.array([theirs[c] for c in both])
@@ -695,17 +695,22 @@ def compare_random(sizes=RANDOM_SIZES, timeout: float = 300.0, workdir=None, rep
     return {"cases": cases, "workdir": str(work), "timeout": timeout, "solve_limit": solve_limit}
 
 
-def _contact_sets(r, lg: dict) -> dict:
-    """Pair contacts in one route's set only (LIGGGHTS' with a nonzero force), and the largest force
-    (N) such a contact carries in the route that has it."""
-    q = r.quantities
+def pair_forces(q: dict, pr: dict) -> tuple[dict, dict]:
+    """Pair contact forces (N) by sorted particle pair: thermoopt's (``q``, its ``quantities``) and
+    LIGGGHTS' (``pr``, its ``pair/gran/local`` dump; ids are thermoopt's index + 1; nonzero forces)."""
     wall = q["contact_j"] < 0
     ours = {(min(a, b), max(a, b)): f for a, b, f in zip(q["contact_i"][~wall], q["contact_j"][~wall],
                                                         q["contact_force"][~wall])}
-    pr = lg["pairs"]
     fl = np.sqrt(pr["c_pl[4]"]**2 + pr["c_pl[5]"]**2 + pr["c_pl[6]"]**2)
     theirs = {(min(a, b), max(a, b)): f for a, b, f in
               zip(pr["c_pl[1]"].astype(int) - 1, pr["c_pl[2]"].astype(int) - 1, fl) if f > 0}
+    return ours, theirs
+
+
+def _contact_sets(r, lg: dict) -> dict:
+    """Pair contacts in one route's set only (LIGGGHTS' with a nonzero force), and the largest force
+    (N) such a contact carries in the route that has it."""
+    ours, theirs = pair_forces(r.quantities, lg["pairs"])
     only_ours, only_theirs = set(ours) - set(theirs), set(theirs) - set(ours)
     return {"only_ours": len(only_ours), "only_theirs": len(only_theirs),
             "max_only_ours": max((ours[c] for c in only_ours), default=0.0),
@@ -867,8 +872,10 @@ def random_markdown(c: dict, notes: list[str]) -> str:
            f"sides), at eps = {EPS}, {T_COLD:g} K / {T_HOT:g} K, perfect walls; LIGGGHTS starts from the "
            "affinely compressed packing and is time-stepped until the relative changes of both wall forces "
            f"and of every temperature (over dT) are below {TOL:g} over {CHUNK} steps. The input, the "
-           "walls, the damping and the conduction laws are those of the FCC comparison above. Masses "
-           "are real (no density scaling); the heat capacity is scaled as in the table. Wall times on a "
+           "walls, the damping and the conduction laws are those of the FCC comparison above; the time "
+           "step is set by the smallest sphere, and with SS304's alpha LIGGGHTS' diameters are reset from "
+           "its temperatures 20 times per 1e4 steps (the emulation described there). Masses are real (no "
+           "density scaling); the heat capacity is scaled as in the table. Wall times on a "
            "shared 2-core machine, with the load beside them: read the ratios, not the digits.", "",
            "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     out += ["| " + " | ".join(r) + " |" for r in rows]
@@ -891,6 +898,12 @@ def write_section(md: str, path, section: str = SECTION) -> None:
     p.write_text(text.rstrip("\n") + "\n")
 
 
+def _print_table(head: list[str], rows: list[list[str]], label: int, column: int) -> None:
+    print(f"{head[0]:{label}s} " + " ".join(f"{h:>{column}s}" for h in head[1:]))
+    for r in rows:
+        print(f"{r[0]:{label}s} " + " ".join(f"{v:>{column}s}" for v in r[1:]))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, nargs=3, default=[4, 4, 4], help="FCC cells (4 spheres each)")
@@ -906,10 +919,7 @@ def main(argv=None) -> int:
     if args.random is not None:
         return main_random(args)
     c = compare(tuple(args.cells), args.timeout, args.workdir)
-    head, rows = table(c)
-    print(f"{head[0]:64s} " + " ".join(f"{h:>26s}" for h in head[1:]))
-    for r in rows:
-        print(f"{r[0]:64s} " + " ".join(f"{v:>26s}" for v in r[1:]))
+    _print_table(*table(c), 64, 26)
     print(f"LIGGGHTS files in {c['workdir']}")
     if not args.no_docs:
         chart(c, ROOT / "docs" / "img" / "dem_vs_thermoopt.png")
@@ -928,10 +938,7 @@ def main_random(args) -> int:
         record = Path(c["workdir"]) / "compare.pkl"
         record.write_bytes(pickle.dumps(c))
         print(f"record of the run: {record} (--replot it)")
-    head, rows = random_table(c)
-    print(f"{head[0]:60s} " + " ".join(f"{h:>24s}" for h in head[1:]))
-    for r in rows:
-        print(f"{r[0]:60s} " + " ".join(f"{v:>24s}" for v in r[1:]))
+    _print_table(*random_table(c), 60, 24)
     print(f"LIGGGHTS files in {c['workdir']}")
     if not args.no_docs:
         random_chart(c, ROOT / "docs" / "img" / RANDOM_CHART)

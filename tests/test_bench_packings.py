@@ -83,3 +83,14 @@ def test_write_section_replaces_only_its_own_section(tmp_path):
     assert text.count(dem.RANDOM_SECTION) == 1 and "second" in text and "first" not in text
     assert "fcc" in text and "## Z\n\nz" in text and "## A\n\na" in text
     assert dem._slope([10, 100], [1.0, 100.0]) == pytest.approx(2.0)
+
+
+def test_pair_forces_match_liggghts_ids_to_thermoopt_indices():
+    q = {"contact_i": np.array([0, 2, 1]), "contact_j": np.array([1, 0, -1]),
+         "contact_force": np.array([3.0, 4.0, 5.0])}
+    pr = {"c_pl[1]": np.array([2.0, 1.0, 2.0]), "c_pl[2]": np.array([1.0, 3.0, 3.0]),
+          "c_pl[4]": np.array([0.0, 0.0, 0.0]), "c_pl[5]": np.array([3.0, 0.0, 0.0]),
+          "c_pl[6]": np.array([4.0, 2.0, 0.0])}
+    ours, theirs = dem.pair_forces(q, pr)
+    assert ours == {(0, 1): 3.0, (0, 2): 4.0}  # the wall contact is left out
+    assert theirs == {(0, 1): 5.0, (0, 2): 2.0}  # a zero force (ids 2-3) is not a contact
