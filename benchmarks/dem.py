@@ -448,7 +448,9 @@ def _rows(c: dict) -> list[tuple[str, str]]:
     corr = float(np.corrcoef(fo, ft)[0, 1]) if len(fo) > 1 else float("nan")
     big = fo > 0.01 * fo.mean()
     dev = np.abs(ft - fo)[big] / fo[big]
-    wdev = np.abs(c["wall_lg"] - c["wall_ours"]) / np.maximum(c["wall_ours"], 1e-300)
+    # relative to ours where ours touches the wall: a wall contact only LIGGGHTS has shows in the contact rows
+    has = c["wall_ours"] > 0
+    wdev = np.abs(c["wall_lg"] - c["wall_ours"])[has] / c["wall_ours"][has]
     lr = c["law_ratio"]
     return [
         ("thermoopt wall time (s, median)", f"{c['t_ours']:.2f}"),
@@ -466,7 +468,8 @@ def _rows(c: dict) -> list[tuple[str, str]]:
         ("per-contact force correlation (matched pairs)", f"{corr:.9f}"),
         ("per-contact max abs(F_LIGGGHTS - F_ours) / mean F (pairs)", f"{np.abs(ft - fo).max() / fo.mean():.2e}"),
         ("  max relative difference, pairs above 1 % of mean F", f"{dev.max():.2e} ({big.sum()} pairs)"),
-        ("per-particle wall force max relative difference", f"{wdev.max():.2e}"),
+        ("per-particle wall force max relative difference", f"{wdev.max():.2e}" if has.any() else ""),
+        ("spheres on a wall: thermoopt / LIGGGHTS", f"{int(has.sum())} / {int((c['wall_lg'] > 0).sum())}"),
         ("LIGGGHTS max net contact force on a sphere / mean pair force", f"{c['contact_residual_lg'] / fo.mean():.1e}"),
         ("  the same with its viscous damping force (dump fx, fy, fz)", f"{c['residual_lg'] / fo.mean():.1e}"),
         ("heat flow Q: thermoopt (2ak) / LIGGGHTS (W)", f"{c['Q_ours']:.6g} / {c['Q_lg']:.6g}"),
@@ -765,32 +768,45 @@ def random_chart(c: dict, path) -> None:
         tag = "alpha = 0" if alpha == 0.0 else "SS304 alpha"
         ok = [x for x in cs if not x["failure"]]
         bad = [x for x in cs if x["failure"]]
-        ax1.loglog([x["n"] for x in ok], [x["t_ours"] for x in ok], mark + "-", color="C0",
-                   label=f"thermoopt, median solve ({tag})")
+        if ok:
+            ax1.loglog([x["n"] for x in ok], [x["t_ours"] for x in ok], mark + "-", color="C0",
+                       label=f"thermoopt, median solve ({tag})")
         if bad:
             ax1.loglog([x["n"] for x in bad], [x["t_ours"] for x in bad], "x", color="C0", ms=10,
                        label=f"thermoopt FAILED, time to failure ({tag})")
         lg = [x for x in cs if "t_lg" in x]
-        ax1.loglog([x["n"] for x in lg], [x["t_lg"] for x in lg], mark + "--", color="C3",
-                   label=f"LIGGGHTS to 1e-6 per 1e4 steps ({tag})")
-        ax2.loglog([x["n"] for x in lg], [x["steps"] for x in lg], mark + "--", color="C3", label=tag)
+        ax1.loglog([x["n"] for x in lg], [x["t_lg"] for x in lg], "--", color="C3")
+        ax2.loglog([x["n"] for x in lg], [x["steps"] for x in lg], "--", color="C3")
+        for done, face, what in ((True, "C3", "to 1e-6 per 1e4 steps"), (False, "none", "stopped by the time bound")):
+            sel = [x for x in lg if x["converged_lg"] == done]
+            if sel:
+                ax1.loglog([x["n"] for x in sel], [x["t_lg"] for x in sel], mark, color="C3", mfc=face,
+                           label=f"LIGGGHTS {what} ({tag})")
+                ax2.loglog([x["n"] for x in sel], [x["steps"] for x in sel], mark, color="C3", mfc=face,
+                           label=f"{what} ({tag})")
     ax1.set_xlabel("spheres N")
     ax1.set_ylabel("wall time (s)")
     ax1.set_title("cost against N (shared 2-core machine)", fontsize=10)
     ax1.legend(fontsize=7)
     ax2.set_xlabel("spheres N")
     ax2.set_ylabel("LIGGGHTS steps")
-    ax2.set_title("LIGGGHTS steps to the criterion", fontsize=10)
+    ax2.set_title("LIGGGHTS steps (to the criterion or the time bound)", fontsize=10)
     ax2.legend(fontsize=7)
-    done = [x for x in c["cases"] if "f_ours" in x and x["alpha"] == 0.0] or [x for x in c["cases"] if "f_ours" in x]
-    if done:
-        x = max(done, key=lambda d: d["n"])
-        ax3.scatter(x["f_ours"], x["f_lg"], s=6, color="C0", label=f"pair contacts ({len(x['f_ours'])})")
-        ax3.scatter(x["wall_ours"], x["wall_lg"], s=12, marker="x", color="C3",
-                    label=f"wall contacts ({len(x['wall_ours'])})")
-        hi = 1.05 * max(x["f_ours"].max(), x["wall_ours"].max())
+    done = [x for x in c["cases"] if "f_ours" in x]
+    # the largest case that settled on thermoopt's contact set, and the largest of all
+    same = [x for x in done if x["converged_lg"] and not (x["contact_sets"]["only_ours"] or
+                                                            x["contact_sets"]["only_theirs"])]
+    shown = {id(x): x for x in ([max(same, key=lambda d: d["n"])] if same else []) +
+             ([max(done, key=lambda d: d["n"])] if done else [])}
+    hi = 0.0
+    for x, col in zip(shown.values(), ("C0", "C1")):
+        ax3.scatter(x["f_ours"], x["f_lg"], s=6, color=col, label=f"{x['label']}: pairs ({len(x['f_ours'])})")
+        ax3.scatter(x["wall_ours"], x["wall_lg"], s=14, marker="x", color=col,
+                    label=f"{x['label']}: walls ({len(x['wall_ours'])})")
+        hi = max(hi, 1.05 * max(x["f_ours"].max(), x["wall_ours"].max()))
+    if shown:
         ax3.plot([0, hi], [0, hi], "k-", lw=0.6)
-        ax3.set_title(f"per-contact force, {x['label']}", fontsize=10)
+        ax3.set_title("per-contact force (matched pairs; spheres on a wall)", fontsize=10)
         ax3.legend(fontsize=7)
     ax3.set_xlabel("thermoopt contact force (N)")
     ax3.set_ylabel("LIGGGHTS contact force (N)")
@@ -811,17 +827,24 @@ def random_notes(c: dict) -> list[str]:
     cases = c["cases"]
     both = [x for x in cases if "F_ours" in x]
     notes = ["Reading the numbers:", ""]
-    zero = [x for x in cases if x["alpha"] == 0.0]
-    ok = [x for x in zero if not x["failure"]]
-    lg = [x for x in zero if "t_lg" in x]
-    if lg:
-        ratio = ", ".join(f"{x['t_lg'] / x['t_ours']:.0f} at N = {x['n']}" for x in zero if "t_lg" in x and
-                          not x["failure"])
-        notes.append(f"- **Cost**: LIGGGHTS over thermoopt wall time: {ratio or 'no size where both ran'}. "
-                     f"Fitted growth t ~ N^b over these sizes: thermoopt b = {_slope([x['n'] for x in ok], [x['t_ours'] for x in ok]):.2f}, "
-                     f"LIGGGHTS b = {_slope([x['n'] for x in lg], [x['t_lg'] for x in lg]):.2f} (its steps "
-                     f"b = {_slope([x['n'] for x in lg], [x['steps'] for x in lg]):.2f}: the slowest mode of a "
-                     "taller packing takes more steps, and each step costs O(N)).")
+    for alpha in sorted({x["alpha"] for x in cases}):
+        group = [x for x in cases if x["alpha"] == alpha]
+        ok = [x for x in group if not x["failure"]]
+        lg = [x for x in group if "t_lg" in x]
+        if not lg:
+            continue
+        tag = "alpha = 0" if alpha == 0.0 else "SS304 alpha"
+        ratio = ", ".join(f"{x['t_lg'] / x['t_ours']:.0f} at N = {x['n']}" +
+                          ("" if x["converged_lg"] else " (LIGGGHTS not converged)")
+                          for x in lg if not x["failure"])
+        conv = [x for x in lg if x["converged_lg"]]
+        fits = ([f"thermoopt b = {_slope([x['n'] for x in ok], [x['t_ours'] for x in ok]):.2f}"] if len(ok) > 1 else []) \
+            + ([f"LIGGGHTS b = {_slope([x['n'] for x in conv], [x['t_lg'] for x in conv]):.2f}"] if len(conv) > 1 else [])
+        notes.append(f"- **Cost, {tag}**: LIGGGHTS over thermoopt wall time: {ratio or 'no size where both ran'}"
+                     + (" (where LIGGGHTS was stopped by the time bound the ratio is a lower bound)" if ratio and
+                        len(conv) < len(lg) else "") + ". "
+                     + (f"Growth t ~ N^b fitted over these sizes: {', '.join(fits)}. " if fits else "")
+                     + f"LIGGGHTS reached the criterion at {len(conv)} of {len(lg)} sizes.")
     failed = [x for x in cases if x["failure"]]
     if failed:
         notes.append("- **thermoopt failures** (main's packing solver; a faster one is being written on "
@@ -829,9 +852,19 @@ def random_notes(c: dict) -> list[str]:
                      "; ".join(f"{x['label']}: {x['failure']}" for x in failed) + ".")
     slow = [x for x in cases if "t_lg" in x and not x["converged_lg"]]
     if slow:
+        def last(x):
+            h = x.get("history")
+            if not h:
+                return f"{x['steps']} steps"
+            return (f"{x['steps']} steps; over its last {CHUNK} steps the hot-wall force still changed by "
+                    f"{h[-1]['rFh']:.1e} and a temperature by {h[-1]['rT']:.1e} of dT")
         notes.append("- **LIGGGHTS did not reach the criterion** within the time bound at: " +
-                     ", ".join(f"{x['label']} ({x['steps']} steps)" for x in slow) +
-                     "; its numbers there are those of the last finished chunk.")
+                     ", ".join(f"{x['label']} ({last(x)})" for x in slow) +
+                     "; its numbers there are those of the last finished chunk. A random packing "
+                     "rearranges while it settles (contacts open and close, the wall force jumps), its "
+                     "soft, overdamped modes creep for millions of steps, and a sphere held by weak contacts "
+                     "has a thermal time m c_p / sum(h) far above the typical one the heat-capacity scaling "
+                     "was sized for, so its temperature creeps after the forces have settled.")
     if both:
         only = sum(x["contact_sets"]["only_ours"] + x["contact_sets"]["only_theirs"] for x in both)
         pairs = sum(x["pairs_ours"] for x in both)
@@ -842,21 +875,41 @@ def random_notes(c: dict) -> list[str]:
         notes.append(f"- **Force network**: {only} of {pairs} thermoopt pair contacts (all sizes) are in one "
                      f"contact set only, the largest of them carrying {worst:.1e} of the mean contact force; "
                      f"the matched contacts' forces correlate to at least {corr:.6f} and the hot-wall forces "
-                     f"differ by at most {dF:.1e} (relative). A random packing has weak contacts and "
-                     "near-contacts that a DEM run still creeping can open or close: the contact sets are "
-                     "equal only where the DEM run has settled.")
+                     f"differ by at most {dF:.1e} (relative).")
+        for x in both:
+            cs = x["contact_sets"]
+            if cs["only_ours"] or cs["only_theirs"]:
+                notes.append(
+                    f"- **{x['label']}: two different states.** {cs['only_ours']} pair contacts are only in "
+                    f"thermoopt's set and {cs['only_theirs']} only in LIGGGHTS' (the largest carrying "
+                    f"{max(cs['max_only_ours'], cs['max_only_theirs']) / x['f_ours'].mean():.1f} times the mean "
+                    f"force), and the hot-wall forces differ by {rel(x['F_hot_lg'], x['F_ours']):+.1e}. "
+                    "thermoopt's answer passed its verifier (per-sphere force and heat balance, a complete "
+                    "contact set); LIGGGHTS' largest net contact force on a sphere is "
+                    f"{x['contact_residual_lg'] / x['f_ours'].mean():.1e} of the mean pair force"
+                    + ("" if x["converged_lg"] else " and it had not met the criterion") +
+                    ". A compressed random packing has more than one stable state, and a damped dynamics "
+                    "from the affinely compressed start need not end in the one a static solve finds.")
         lo = min(float(x["law_ratio"].min()) for x in both)
         hi = max(float(x["law_ratio"].max()) for x in both)
-        qr = [x["Q_lg"] / x["Q_ours"] for x in both]
-        tl = max(x["T_diff_law"] for x in both)
-        to = max(x["T_diff"] for x in both)
-        notes.append(f"- **Conduction law**: LIGGGHTS' conductance over MODEL.md's 2 a k* runs from {lo:.4f} "
-                     f"to {hi:.4f} per contact (sqrt(2 pi) = {math.sqrt(2 * math.pi):.4f} less O(gamma/R), the "
-                     "intersection circle of the undeformed spheres against Hertz's a; see the FCC section), so "
-                     f"its heat flow is {min(qr):.3f} to {max(qr):.3f} times ours and its temperatures differ by "
-                     f"up to {to:.2e} K. Re-solving the heat on thermoopt's network with LIGGGHTS' exact "
-                     f"conductances brings its temperatures to within {tl:.2e} K: the gap is the law, not "
-                     "the network.")
+        text = (f"- **Conduction law**: LIGGGHTS' conductance over MODEL.md's 2 a k* runs from {lo:.4f} "
+                f"to {hi:.4f} per contact (sqrt(2 pi) = {math.sqrt(2 * math.pi):.4f} less O(gamma/R), the "
+                "intersection circle of the undeformed spheres against Hertz's a; see the FCC section).")
+        # the temperatures say something about the law only where LIGGGHTS settled on the same network
+        settled = [x for x in both if x["converged_lg"] and not (x["contact_sets"]["only_ours"] or
+                                                                 x["contact_sets"]["only_theirs"])]
+        if settled:
+            qr = [x["Q_lg"] / x["Q_ours"] for x in settled]
+            text += (f" Where LIGGGHTS settled on thermoopt's contact set ({', '.join(x['label'] for x in settled)}) "
+                     f"its heat flow is {min(qr):.4f} to {max(qr):.4f} times ours and its temperatures differ by up "
+                     f"to {max(x['T_diff'] for x in settled):.2e} K; re-solving the heat on thermoopt's network with "
+                     "LIGGGHTS' exact conductances brings that to "
+                     f"{max(x['T_diff_law'] for x in settled):.2e} K: that gap is the law, not the network.")
+        unsettled = [x for x in both if x not in settled]
+        if unsettled:
+            text += (" Elsewhere (" + ", ".join(f"{x['label']}: {x['T_diff']:.2g} K" for x in unsettled) +
+                     ") the temperature gap is that of a DEM run not settled, or settled in another state.")
+        notes.append(text)
     return notes
 
 

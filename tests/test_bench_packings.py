@@ -94,3 +94,9 @@ def test_pair_forces_match_liggghts_ids_to_thermoopt_indices():
     ours, theirs = dem.pair_forces(q, pr)
     assert ours == {(0, 1): 3.0, (0, 2): 4.0}  # the wall contact is left out
     assert theirs == {(0, 1): 5.0, (0, 2): 2.0}  # a zero force (ids 2-3) is not a contact
+
+
+def test_random_chart_draws_failed_and_unconverged_points(tmp_path):
+    cases = [_case(100, "ConvergenceError: heat residual"), _case(250) | {"converged_lg": False}]
+    dem.random_chart({"cases": cases}, tmp_path / "cost.png")
+    assert (tmp_path / "cost.png").stat().st_size > 10_000
