@@ -730,7 +730,8 @@ def random_table(c: dict) -> tuple[list[str], list[list[str]]]:
                  f"{case['failure']}"),
                 ("LIGGGHTS", "ran" if not case["lg_failure"] else f"FAILED: {case['lg_failure']}")]
         if "F_ours" in case:
-            rows += _rows(case)
+            # the FCC table's tighter-criterion rows: that second run is not made on random packings
+            rows += [row for row in _rows(case) if f"criterion {TIGHT:g}" not in row[0] and "then F" not in row[0]]
             cs, fo = case["contact_sets"], case["f_ours"]
             rows += [("pair contacts only in thermoopt's / only in LIGGGHTS' set",
                       f"{cs['only_ours']} / {cs['only_theirs']}"),
@@ -742,6 +743,7 @@ def random_table(c: dict) -> tuple[list[str], list[list[str]]]:
                      ("LIGGGHTS steps to < 1e-6 per 1e4 steps",
                       f"{case['steps']}" + ("" if case["converged_lg"] else " (NOT reached)")),
                      ("LIGGGHTS time step (s)", f"{case['dt']:.3g}"),
+                     ("mass scaling (density)", "1 (real masses)"),
                      ("heat-capacity scaling", f"{case['cp_scale']:.3g}")]
         if "t_lg" in case:
             rows.append(("LIGGGHTS steps per second", f"{case['steps'] / case['t_lg']:.0f}"))
