@@ -4,7 +4,6 @@ import math
 import pytest
 
 import thermoopt
-from thermoopt.errors import InvalidScene
 from thermoopt.sweeps import sweep
 
 SCENE = {
@@ -43,15 +42,6 @@ def test_sweep_over_packing_keys(tmp_path):
     assert [line.split(",")[1] for line in lines[1:]] == ["true", "true"]
 
 
-def test_fit_refuses_a_packing_scene(tmp_path):
-    data = tmp_path / "m.csv"
-    data.write_text("particle,T\n1,300\n")
-    from thermoopt.inverse.fitting import fit
-
-    with pytest.raises(InvalidScene, match="fits take chain scenes"):
-        fit(thermoopt.Scene.from_dict(SCENE), str(data), ["h_wall"])
-
-
 def test_command_line_sweep_and_fit_of_a_packing(tmp_path, capsys):
     from thermoopt.cli import main
 
@@ -63,7 +53,34 @@ def test_command_line_sweep_and_fit_of_a_packing(tmp_path, capsys):
     assert main(["sweep", str(scene), "--out", str(out), "--quiet"]) == 0
     rows = out.read_text().splitlines()
     assert len(rows) == 3 and all(",true," in r for r in rows[1:])
+    # a fit of the same packing scene (tests/test_packing_fit.py has the recoveries): one value, one parameter
     data = tmp_path / "m.csv"
-    data.write_text("particle,T\n1,300\n")
-    assert main(["fit", str(scene), "--data", str(data), "--free", "h_wall"]) != 0
-    assert "fits take chain scenes" in capsys.readouterr().err
+    data.write_text("particle,T\n1,320\n")
+    assert main(["fit", str(scene), "--data", str(data), "--free", "h_wall", "--starts", "1"]) == 0
+    assert "h_wall =" in capsys.readouterr().out
+
+
+def test_packing_sweep_points_start_from_their_neighbour_and_rows_do_not_depend_on_the_chunking(tmp_path):
+    import thermoopt.sweeps.chunk as chunk
+
+    grid = {"load.strain": [0.002 + 0.0005 * i for i in range(11)]}
+    scene = thermoopt.Scene.from_dict(dict(SCENE, sweep=grid))
+    texts = []
+    for size in (8192, 3, 1):
+        out = tmp_path / f"rows{size}.csv"
+        sweep(scene, out=out, table=False, chunk=size)
+        texts.append(out.read_bytes())
+    assert texts[0] == texts[1] == texts[2]
+    warm = sweep(scene)
+    chunk.PACKING_WARM_STARTS = False
+    try:
+        cold = sweep(scene)
+    finally:
+        chunk.PACKING_WARM_STARTS = True
+    assert list(warm["converged"]) == [True] * 11 and list(cold["converged"]) == [True] * 11
+    for name in ("force", "heat"):
+        assert list(warm[name]) == pytest.approx(list(cold[name]), rel=1e-8)
+    # the seeds (positions 0 and 8) start cold either way; the others, from the neighbour's answer scaled to
+    # their wall gap, need fewer iterations than from the affine start
+    others = [i for i in range(11) if i % 8]
+    assert sum(warm["iterations"][i] for i in others) < sum(cold["iterations"][i] for i in others)

@@ -18,6 +18,8 @@ from ..errors import InvalidData
 from ..scene import MAX_N, nearest
 
 COLUMNS = ("particle", "u", "T", "sigma_u", "sigma_T")
+#: The unit of each kind of measured value (chains measure u and T; packings also the hot wall's totals).
+UNITS = {"u": "m", "T": "K", "wall_u": "m", "force": "N", "heat": "W"}
 #: Measured values and standard deviations must lie within these magnitudes (u may also be 0): beyond
 #: them a weighted residual ((value - model) / sigma)^2 overflows or underflows double precision.
 DATA_BOUNDS = (1e-100, 1e100)
@@ -43,6 +45,10 @@ class Measurements:
     def __len__(self) -> int:
         return len(self.u) + len(self.T)
 
+    def kinds(self) -> list[tuple[str, np.ndarray, np.ndarray | None]]:
+        """(kind, values, given sigmas or None) of each measured kind, in the order of the data vector."""
+        return [(k, v, s) for k, v, s in (("u", self.u, self.sigma_u), ("T", self.T, self.sigma_T)) if len(v)]
+
     def check_particles(self, n: int) -> None:
         """InvalidData if any particle index lies outside 1..n."""
         for kind, idx, rows in (("u", self.particle_u, self.rows_u), ("T", self.particle_T, self.rows_T)):
@@ -65,6 +71,12 @@ def load_data(path: str | os.PathLike) -> Measurements:
     cell means "not measured"; lines starting with ``#`` are comments.
     """
     p = os.fspath(path)
+    columns, rows = read_columns(p)
+    return measurements_from_columns(columns, source=p, rows=rows, strings=True)
+
+
+def read_columns(p: str) -> tuple[dict, list[int]]:
+    """({header: [cell or None]}, line numbers) of a CSV with a header; InvalidData naming the file."""
     if not os.path.isfile(p):
         raise InvalidData(f"data file not found: {p}" if not os.path.isdir(p) else f"{p} is a directory, not a CSV")
     try:
@@ -87,7 +99,7 @@ def load_data(path: str | os.PathLike) -> Measurements:
         for h, c in zip(header, cells):
             columns[h].append(c if c != "" else None)
         rows.append(lineno)
-    return measurements_from_columns(columns, source=p, rows=rows, strings=True)
+    return columns, rows
 
 
 def measurements_from_columns(columns: Mapping[str, Sequence], source: str | None = None,
@@ -202,3 +214,11 @@ def as_measurements(data) -> Measurements:
     if isinstance(data, Mapping):
         return measurements_from_columns(data)
     raise InvalidData(f"data must be a CSV path, a mapping of columns or Measurements, not {type(data).__name__}")
+
+
+def enough_data(params, m: int) -> None:
+    """InvalidData unless there are at least as many measured values (``m``) as free parameters."""
+    k = len(params)
+    if m < k:
+        raise InvalidData(f"{m} measured value{'s' if m != 1 else ''} for {k} free parameters "
+                          f"({', '.join(p.name for p in params)}): need at least {k}")

@@ -12,17 +12,16 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .. import verify
-from ..errors import ConvergenceError, InvalidData, InvalidScene, NoEquilibrium
+from ..errors import InvalidData, InvalidScene
 from ..scene import Scene
-from .data import as_measurements
+from .data import as_measurements, enough_data
 from .minimise import minimiser
 from .noise import nominal_sigmas, refit_with_estimated_sigmas, rms_by_kind, sigma_report
-from .parameters import fitted_scene_for, parse_free
-from .problem import Point, Problem, weigh
+from .parameters import parse_free
+from .problem import Problem, weigh
 from .result import FitResult
 from .starts import agreement, run_starts, start_points
-from .uncertainty import physics_warnings, profile_likelihoods, estimate_uncertainty
+from .uncertainty import profile_likelihoods, estimate_uncertainty
 
 
 def fit(scene: Scene | str | os.PathLike, data, free: Sequence[str], *,
@@ -54,27 +53,33 @@ def fit(scene: Scene | str | os.PathLike, data, free: Sequence[str], *,
     t0 = time.perf_counter()
     if not isinstance(scene, Scene) and not getattr(scene, "is_packing", False):
         scene = Scene.from_toml(scene)
-    if getattr(scene, "is_packing", False):
-        raise InvalidScene("fits take chain scenes; a [packing] scene cannot be fitted yet (measured data are "
-                           "per chain particle)", key="packing")
     if formulation not in ("reduced", "full"):
         raise InvalidScene(f"formulation = {formulation!r}; allowed: reduced, full", key="formulation")
     if not (isinstance(max_rel_stderr, (int, float)) and max_rel_stderr > 0):
         raise InvalidScene(f"max_rel_stderr = {max_rel_stderr!r}; allowed: a number > 0", key="max_rel_stderr")
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
         raise InvalidScene(f"max_iter = {max_iter!r}; allowed: an integer >= 1", key="max_iter")
-    meas = as_measurements(data)
-    meas.check_particles(scene.n)
-    params = parse_free(scene, free, bounds)
-    k, m = len(params), len(meas)
-    if m < k:
-        raise InvalidData(f"{m} measured value{'s' if m != 1 else ''} for {k} free parameters "
-                          f"({', '.join(p.name for p in params)}): need at least {k}")
-    prob = Problem(scene, params, meas, tol or scene.solve_options["tol"])
-    warns = [f"{p.name}: one value is fitted for every particle of a mixed chain (use '{p.field}:NAME' per "
-             "material)" for p in params if p.field and p.name == p.field and len(set(scene.material_names)) > 1
-             and len(set(np.asarray(getattr(scene, p.field))[list(p.targets)])) > 1]
-    start_list, start_notes = start_points(scene, params, prob, starts)
+    warns = []
+    if getattr(scene, "is_packing", False):
+        from .packing import PackingProblem
+
+        if formulation != "reduced":
+            raise InvalidScene("formulation = 'full' is built for chains; a packing is fitted by the reduced "
+                               "formulation (every trial point a verified packing equilibrium)", key="formulation")
+        prob = PackingProblem.create(scene, data, free, bounds, tol)
+        params, meas = prob.free, prob.meas
+        k, m = len(params), len(meas)
+    else:
+        meas = as_measurements(data)
+        meas.check_particles(scene.n)
+        params = parse_free(scene, free, bounds)
+        k, m = len(params), len(meas)
+        enough_data(params, m)
+        prob = Problem(scene, params, meas, tol or scene.solve_options["tol"])
+        warns += [f"{p.name}: one value is fitted for every particle of a mixed chain (use '{p.field}:NAME' per "
+                  "material)" for p in params if p.field and p.name == p.field and len(set(scene.material_names)) > 1
+                  and len(set(np.asarray(getattr(scene, p.field))[list(p.targets)])) > 1]
+    start_list, start_notes = start_points(params, prob, starts)
     warns += start_notes
 
     sigma, estimated = nominal_sigmas(meas)
@@ -95,7 +100,7 @@ def fit(scene: Scene | str | os.PathLike, data, free: Sequence[str], *,
 
     unc = estimate_uncertainty(prob, pt, wt, max_rel_stderr, sigma_known)
     warns += unc["warnings"]
-    warns += physics_warnings(prob, pt, unc["identifiable"])
+    warns += prob.physics_warnings(pt, unc["identifiable"])
     for run in runs:  # judged with the weights the starts ran with
         weigh(run.point, prob.d, wt0)
     agreed, start_rows = agreement(prob, runs, best, unc)
@@ -108,11 +113,11 @@ def fit(scene: Scene | str | os.PathLike, data, free: Sequence[str], *,
     if not final.converged:
         warns.append(f"the fit did not converge: {final.message}")
 
-    fitted_scene = fitted_scene_for(scene, params, prob.natural(pt.s))
-    result, note = _engine_result(fitted_scene, pt)
+    fitted_scene = prob.fitted_scene(prob.natural(pt.s))
+    result, note = prob.engine_result(fitted_scene, pt)
     if note:
         warns.append(note)
-    fitted = profile_likelihoods(prob, pt, result, unc)
+    fitted = profile_likelihoods(pt, *prob.profiles(result), unc)
     warns += [w for w in result.warnings if w not in warns]
     names = [p.name for p in params]
     return FitResult(
@@ -122,24 +127,3 @@ def fit(scene: Scene | str | os.PathLike, data, free: Sequence[str], *,
         formulation=formulation, n_data=m, dof=dof, sigma=sigma_report(meas, sigma, estimated, sigma_known),
         rms=rms_by_kind(prob, pt), starts=start_rows, fitted=fitted, wall_time=time.perf_counter() - t0,
         scene=fitted_scene, result=result, covariance=unc["covariance"])
-
-
-def _engine_result(scene: Scene, pt: Point):
-    """(Result, note): the engine's own solve of the fitted scene; where it finds no equilibrium (near
-    contact loss its starts can miss one), the fit's state, after the engine's check, with a note."""
-    from ..result import Result
-    from ..solve import scene_parameters, solve
-
-    try:
-        return solve(scene), ""
-    except NoEquilibrium as exc:
-        P = scene_parameters(scene)  # the mapping solve() just used
-        v = verify.check(pt.w, pt.T, P, scene.solve_options["tol"])
-        ok, res, why = v.ok, v.residual, v.reason
-        if not ok:
-            raise ConvergenceError(f"the fitted state does not verify for the fitted scene ({why}) and the engine "
-                                   f"finds no equilibrium there: {exc}", reason="fitted state") from None
-        result = Result.from_state(scene, P, pt.w, pt.T, method="fit", model="full", iterations=0, residual=res,
-                                   wall_time=0.0, warnings=[])
-        return result, (f"thermoopt.solve finds no equilibrium at the fitted values ({exc}); the fit's own "
-                        "equilibrium, checked by the engine's verifier, is reported")

@@ -16,12 +16,19 @@ from .minimise import gauss_newton_step_small
 from .problem import weigh
 
 
+def kind_slices(meas) -> list[tuple[str, slice]]:
+    """(kind, its slice of the data vector) of each measured kind (``meas.kinds()`` order)."""
+    out, off = [], 0
+    for kind, vals, _ in meas.kinds():
+        out.append((kind, slice(off, off + len(vals))))
+        off += len(vals)
+    return out
+
+
 def nominal_sigmas(meas: Measurements):
     """Per-value sigmas: given ones, else a nominal level per kind (re-estimated after the first fit)."""
     parts, est = [], []
-    for vals, sig in ((meas.u, meas.sigma_u), (meas.T, meas.sigma_T)):
-        if not len(vals):
-            continue
+    for _, vals, sig in meas.kinds():
         if sig is not None:
             parts.append(sig)
             est.append(np.zeros(len(vals), bool))
@@ -46,7 +53,7 @@ def _estimate_sigmas(prob, pt, sigma, estimated, dof):
     m = len(prob.d)
     res = pt.pred - prob.d
     out = sigma.copy()
-    for sl in (slice(0, prob.mu), slice(prob.mu, m)):
+    for _, sl in kind_slices(prob.meas):
         e = estimated[sl]
         if not len(e) or not e.any():
             continue
@@ -65,7 +72,7 @@ def refit_with_estimated_sigmas(prob, best, sigma, wt, estimated, dof, minimise)
     """
     sigma_known, final, notes = True, best, []
     if estimated is not None:
-        two_kinds = 0 < prob.mu < len(prob.d)
+        two_kinds = len(prob.meas.kinds()) > 1
         for _ in range(5):
             new_sigma = _estimate_sigmas(prob, final.point, sigma, estimated, dof)
             if new_sigma is None:
@@ -87,24 +94,15 @@ def refit_with_estimated_sigmas(prob, best, sigma, wt, estimated, dof, minimise)
 
 
 def rms_by_kind(prob, pt) -> dict:
-    """Root-mean-square residual (pred - data) of each measured kind: u in m, T in K."""
+    """Root-mean-square residual (pred - data) of each measured kind, in its unit (``data.UNITS``)."""
     res = pt.pred - prob.d
-    out = {}
-    if prob.mu:
-        out["u"] = float(np.sqrt(np.mean(res[: prob.mu] ** 2)))
-    if len(res) > prob.mu:
-        out["T"] = float(np.sqrt(np.mean(res[prob.mu:] ** 2)))
-    return out
+    return {kind: float(np.sqrt(np.mean(res[sl] ** 2))) for kind, sl in kind_slices(prob.meas)}
 
 
 def sigma_report(meas, sigma, estimated, known) -> dict:
-    """Per kind, where its sigma came from ("given", "estimated", "unknown") and its value (m or K)."""
-    out, off = {}, 0
-    for kind, vals, given in (("u", meas.u, meas.sigma_u), ("T", meas.T, meas.sigma_T)):
-        if not len(vals):
-            continue
-        sl = slice(off, off + len(vals))
-        off += len(vals)
+    """Per kind, where its sigma came from ("given", "estimated", "unknown") and its value (``data.UNITS``)."""
+    out = {}
+    for (kind, _, given), (_, sl) in zip(meas.kinds(), kind_slices(meas)):
         if given is not None:
             out[kind] = {"source": "given", "value": float(np.median(sigma[sl]))}
         else:

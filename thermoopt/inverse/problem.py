@@ -21,7 +21,8 @@ from ..model import chain_model
 from ..errors import ConvergenceError, NoEquilibrium
 from ..scene import Scene
 from .data import Measurements
-from .parameters import FreeParameter, base_parameters, parameter_mapping, selection_matrix
+from .parameters import (FreeParameter, base_parameters, entry_of, fitted_scene_for, parameter_mapping,
+                         selection_matrix, start_value)
 
 #: Above this many particles a trial equilibrium is found by the warm-started reduced march
 #: (O(N), ~2 ms at N = 1000) before Newton on the full system (~7 ms there, but faster on short chains).
@@ -68,6 +69,43 @@ class Problem:
         self.strain_col = [j for j, p in enumerate(free) if p.field is None and "strain" in p.targets]
         self.lo = np.array([p.to_internal(p.lo) for p in free])
         self.hi = np.array([p.to_internal(p.hi) for p in free])
+
+    # -------------------------------------------------------------- what fitting.fit asks of a problem
+    def start_values(self) -> list[float]:
+        """The scene's own value of each free parameter (natural units): the first start."""
+        return [start_value(self.scene, entry_of(p.name), p.field, p.targets) for p in self.free]
+
+    def fitted_scene(self, values) -> Scene:
+        """The scene with the fitted ``values`` (natural units) written in."""
+        return fitted_scene_for(self.scene, self.free, values)
+
+    def profiles(self, result) -> tuple[np.ndarray, np.ndarray]:
+        """(u (m), T (K)) per particle of the engine's result, for the fitted profiles."""
+        return result.u, result.T
+
+    def physics_warnings(self, pt: Point, ident: dict) -> list[str]:
+        from .uncertainty import physics_warnings
+
+        return physics_warnings(self, pt, ident)
+
+    def engine_result(self, scene: Scene, pt: Point):
+        """(Result, note): the engine's own solve of the fitted scene; where it finds no equilibrium (near
+        contact loss its starts can miss one), the fit's state, after the engine's check, with a note."""
+        from ..result import Result
+        from ..solve import scene_parameters, solve
+
+        try:
+            return solve(scene), ""
+        except NoEquilibrium as exc:
+            P = scene_parameters(scene)  # the mapping solve() just used
+            v = verify.check(pt.w, pt.T, P, scene.solve_options["tol"])
+            if not v.ok:
+                raise ConvergenceError(f"the fitted state does not verify for the fitted scene ({v.reason}) and the "
+                                       f"engine finds no equilibrium there: {exc}", reason="fitted state") from None
+            result = Result.from_state(scene, P, pt.w, pt.T, method="fit", model="full", iterations=0,
+                                       residual=v.residual, wall_time=0.0, warnings=[])
+            return result, (f"thermoopt.solve finds no equilibrium at the fitted values ({exc}); the fit's own "
+                            "equilibrium, checked by the engine's verifier, is reported")
 
     # -------------------------------------------------------------- mapping
     def natural(self, s) -> np.ndarray:

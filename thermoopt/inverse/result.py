@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from ..io import JsonOutput
+from .data import UNITS
 from .parameters import entry_of
 
 
@@ -50,7 +51,8 @@ class FitResult(JsonOutput):
 
     def to_dict(self) -> dict:
         """The JSON object of INTERFACE.md ("params", "stderr", "converged", "cost", "warnings") plus extras."""
-        lst = lambda v: None if v is None else [float(x) for x in v]
+        # a packing's rattlers have no fitted T (NaN in the arrays): null in the JSON
+        lst = lambda v: None if v is None else [float(x) if np.isfinite(x) else None for x in v]
         return {
             "params": {k: float(v) for k, v in self.params.items()},
             "stderr": {k: (None if v is None else float(v)) for k, v in self.stderr.items()},
@@ -84,6 +86,6 @@ class FitResult(JsonOutput):
                 if c is not None:
                     lines.append(f"  correlation {a}, {b}: {c:+.3f}")
         for kind, v in self.rms.items():
-            lines.append(f"  rms residual {kind}: {v:.3g} {'m' if kind == 'u' else 'K'}")
+            lines.append(f"  rms residual {kind}: {v:.3g} {UNITS[kind]}")
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)

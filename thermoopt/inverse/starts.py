@@ -13,13 +13,13 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import ConvergenceError, InvalidScene, NoEquilibrium
-from .parameters import entry_of, start_value
 
 
-def start_points(scene, params, prob, starts):
-    """Internal start vectors: the scene's values, then alternating offsets of growing size."""
+def start_points(params, prob, starts):
+    """Internal start vectors: the scene's values (``prob.start_values()``), then alternating offsets of
+    growing size."""
     notes = []
-    s0 = np.array([p.to_internal(start_value(scene, entry_of(p.name), p.field, p.targets)) for p in params])
+    s0 = np.array([p.to_internal(v) for p, v in zip(params, prob.start_values())])
     clipped = np.clip(s0, prob.lo, prob.hi)
     for p, a, b in zip(params, s0, clipped):
         if a != b:

@@ -181,23 +181,34 @@ def physics_warnings(prob, pt, ident) -> list[str]:
         if p.kind == "h":
             for wall in p.targets:
                 j = 0 if wall == "h_cold" else prob.n
-                kk = pt.P["k"][0 if wall == "h_cold" else -1]
-                bi = pt.P[wall] * math.pi * float(c["a"][j]) / (4 * kk)
-                if bi > 100:
-                    out.append(f"{p.name}: the {wall[2:]} wall is contact-limited (h pi a/(4k) = {bi:.3g} >> 1; "
-                               f"h >> 4k/(pi a) = {4 * kk / (math.pi * float(c['a'][j])):.3g} W/(m^2 K)): h changes "
-                               f"the wall conductance only by a fraction {1 / (1 + bi):.2g}")
+                msg = contact_limited(p.name, wall, pt.P[wall], float(c["a"][j]),
+                                      float(pt.P["k"][0 if wall == "h_cold" else -1]))
+                out += [msg] if msg else []
         if p.kind == "alpha" and not ident[p.name]:
             if pt.P["t_hot"] == pt.P["t_cold"] and pt.P["t_ref"] == pt.P["t_cold"]:
-                out.append(f"{p.name}: with dT = 0 and t_ref = t_cold no particle changes size, so alpha has no "
-                           "effect on u or T")
+                out.append(no_expansion(p.name))
     return out
 
 
-def profile_likelihoods(prob, pt, result, unc) -> dict:
-    """Fitted u, T at every particle (the engine's verified state) with 1-sigma prediction bands."""
+def contact_limited(name: str, wall: str, h: float, a: float, k: float) -> str:
+    """The warning for a wall whose conductance h barely changes (h pi a/(4k) > 100; a in m, k in W/(m K)),
+    or ''."""
+    bi = h * math.pi * a / (4 * k)
+    if not bi > 100:
+        return ""
+    return (f"{name}: the {wall[2:]} wall is contact-limited (h pi a/(4k) = {bi:.3g} >> 1; h >> 4k/(pi a) = "
+            f"{4 * k / (math.pi * a):.3g} W/(m^2 K)): h changes the wall conductance only by a fraction "
+            f"{1 / (1 + bi):.2g}")
+
+
+def no_expansion(name: str) -> str:
+    return f"{name}: with dT = 0 and t_ref = t_cold no particle changes size, so alpha has no effect on u or T"
+
+
+def profile_likelihoods(pt, u, T, unc) -> dict:
+    """Fitted u (m), T (K) at every particle (the engine's verified state) with 1-sigma prediction bands."""
     keep = unc["keep"]
-    out = {"u": np.asarray(result.u, float), "T": np.asarray(result.T, float), "u_stderr": None, "T_stderr": None}
+    out = {"u": np.asarray(u, float), "T": np.asarray(T, float), "u_stderr": None, "T_stderr": None}
     C = unc["cov_s"]
     if keep and np.all(np.isfinite(C[np.ix_(keep, keep)])):
         Ck = C[np.ix_(keep, keep)]

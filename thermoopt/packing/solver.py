@@ -677,18 +677,19 @@ def hot_wall_force(model: nw.Model, answer: Answer) -> float:
 
 
 def continuation_dT(scene, opts: dict, order: list[str]) -> Answer:
-    """Follow t_hot from t_cold (dT = 0) to the scene's, halving the step on failure (down to 1/64).
+    """Follow t_hot from t_cold (dT = 0) to the scene's, halving the step on failure.
 
-    A path that fails while its hot-wall force falls towards zero (below 5 %
-    of the force at dT = 0), or on a lost contact, is a lost load path:
-    ContactLost saying between which wall temperatures.
+    A path that stops where the hot-wall force is running out is a lost load
+    path: ContactLost saying at which t_hot it opens and which contacts open
+    first (``_opening``); one that stops with load to spare is the solver's
+    failure (ConvergenceError).
     """
     return _follow(scene, opts, order, lambda s: build_model(scene, t_hot=scene.t_cold + s * scene.dT),
-                   lambda s: f"t_hot = {scene.t_cold + s * scene.dT:g} K", "dT")
+                   lambda s: scene.t_cold + s * scene.dT, ("t_hot", " K"), "dT")
 
 
 def continuation_strain(scene, opts: dict, order: list[str]) -> Answer:
-    """Follow the strain from a well-closed one down to the scene's (steps halved on failure, to 1/64).
+    """Follow the strain from a well-closed one down to the scene's (steps halved on failure, as for dT).
 
     The start strain is twice the scene's plus twice the largest thermal
     shrinkage below t_ref (capped at 0.5), where every contact of a lattice
@@ -699,39 +700,154 @@ def continuation_strain(scene, opts: dict, order: list[str]) -> Answer:
         scene.t_cold, scene.t_hot))
     start = min(0.5, 2 * scene.strain + 2 * shrink + 1e-3)
     strain = lambda s: start + s * (scene.strain - start)
-    return _follow(scene, opts, order, lambda s: build_model(scene, strain=strain(s)),
-                   lambda s: f"strain = {strain(s):.4g}", "strain")
+    return _follow(scene, opts, order, lambda s: build_model(scene, strain=strain(s)), strain, ("strain", ""),
+                   "strain")
 
 
-def _follow(scene, opts: dict, order: list[str], model_at, describe, name: str) -> Answer:
-    """Continuation from model_at(0) to model_at(1) (the scene): the shared stepping of both paths."""
+#: Smallest continuation step (a fraction of the path) before a path is given up.
+MIN_STEP = 1 / 64
+#: Once the hot-wall force has fallen below LOSS_NEAR of its start, the path approaches the opening that
+#: its extrapolation predicts by halving the distance to it, down to OPENING_GAP (a fraction of the path);
+#: then one step beyond it either fails (the load path is lost there) or not (a contact closed in time).
+#: The approach also ends where the force is down to OPENING_FORCE of its start: below, the solver's relative
+#: tolerance meets the rounding of forces 1e4 times below the scale, and the extrapolation over the
+#: remaining (F/F0)^(2/3) = 2e-3 of the last step is exact to far better than the step.
+LOSS_NEAR, OPENING_GAP, OPENING_FORCE = 0.25, 1e-7, 1e-4
+
+
+def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tuple, name: str) -> Answer:
+    """Continuation from model_at(0) to model_at(1) (the scene): the shared stepping of both paths.
+
+    ``value_at(s)``: the followed parameter at s; ``label``: its (name, unit) for messages.
+    """
     model0 = model_at(0.0)
     x, T = start_state(model0)
     a = _attempt(scene, model0, x, T, opts, order)
     F0 = F = hot_wall_force(model0, a)
-    s, ds, H = 0.0, 0.25, model0.H
+    s, ds, m_a = 0.0, 0.25, model0
+    last = None  # (s, model, answer, F) of the solved state before a
+    frac = 0.5  # of the distance to an extrapolated opening, per approach step
     while s < 1.0:
         s_next = min(1.0, s + ds)
+        near = _opening_s(last, (s, F), F0)
+        approach = beyond = False
+        if near is not None and near < s_next:
+            # equilibria exist short of the opening: approach it, and probe just beyond once there
+            approach, beyond = True, near - s < OPENING_GAP or F < OPENING_FORCE * F0
+            s_next = min(1.0, near + (near - s)) if beyond else s + frac * (near - s)
         m = model_at(s_next)
         x = np.array(a.x)
-        x[:, 2] *= m.H / H  # affine predictor when the wall gap changes (strain continuation)
+        x[:, 2] *= m.H / m_a.H  # affine predictor when the wall gap changes (strain continuation)
+        T = a.T if m_a.dT == 0 else m.t_cold + (a.T - m_a.t_cold) * (m.dT / m_a.dT)  # profile onto the new walls
         try:
-            b = _attempt(scene, m, x, _fill_T(m, x, a.T), opts, order)
+            b = _attempt(scene, m, x, _fill_T(m, x, T), opts, order)
         except NoEquilibrium as exc:
-            ds /= 2
-            if ds < 1 / 64 or F < 0.05 * F0:
-                if isinstance(exc, ContactLost) or F < 0.05 * F0:
-                    raise ContactLost(f"the load path opens between {describe(s)} and {describe(s_next)} (the "
-                                      f"hot-wall force falls from {F0:.3g} N at the start to {F:.3g} N)",
-                                      method="continuation", iterations=a.iterations) from None
-                raise
-            continue
+            if approach and not beyond:
+                frac /= 2  # the opening comes earlier than extrapolated: shorter approach steps
+                if frac >= MIN_STEP:
+                    continue
+            elif not approach:
+                ds /= 2
+                if ds >= MIN_STEP:
+                    continue
+            where = f"{label[0]} = {value_at(s):.6g}{label[1]}"
+            opening = _opening(last, (s, m_a, a, F), value_at, label) if last is not None else None
+            explains = opening is not None and (approach or opening["s"] <= s_next + (s_next - s))
+            if explains and not opening["load_path_lost"]:
+                raise ConvergenceError(f"continuation in {name} stops at {where}: {opening['message']}, so the "
+                                       f"solver fails to follow a rearrangement ({exc})", reason="continuation",
+                                       iterations=a.iterations) from None
+            if explains:
+                raise ContactLost(opening["message"] + f" (continuation in {name} from {label[0]} = "
+                                  f"{value_at(0.0):.6g}{label[1]}, where F = {F0:.4g} N; no equilibrium found "
+                                  f"beyond {where})", method="continuation", iterations=a.iterations,
+                                  opening={k: v for k, v in opening.items() if k != "message"}) from None
+            if isinstance(exc, ContactLost):
+                raise ContactLost(f"continuation in {name} stops at {where} (F = {F:.4g} N): {exc}",
+                                  method="continuation", iterations=a.iterations) from None
+            raise ConvergenceError(f"continuation in {name} stops at {where} with the hot-wall force still "
+                                   f"{F:.4g} N ({F / F0:.3g} of its start) and no contact about to open: the solver "
+                                   f"fails there ({exc}), which is no proof that the load path opens",
+                                   reason="continuation", iterations=a.iterations) from None
         b.iterations += a.iterations
-        a, s, H = b, s_next, m.H
+        last, frac = (s, m_a, a, F), 0.5
+        a, s, m_a = b, s_next, m
         F = hot_wall_force(m, a)
         ds = min(2 * ds, 0.5)
     a.method = "+".join(dict.fromkeys(order)) + f":continuation-{name}"
     return a
+
+
+def _opening_s(last, now, F0: float) -> float | None:
+    """Where the hot-wall force's F^(2/3), extrapolated linearly from the states ``last`` and ``now`` ((s,
+    ..., F) and (s, F)), reaches zero, once F < LOSS_NEAR F0 and falling; else None."""
+    if last is None:
+        return None
+    (s0, F0_), (s1, F1) = (last[0], last[3]), now
+    if not (F1 < LOSS_NEAR * F0 and 0 <= F1 < F0_ and s1 > s0):
+        return None
+    g0, g1 = F0_ ** (2 / 3), F1 ** (2 / 3)
+    return s1 + g1 * (s1 - s0) / (g0 - g1)
+
+
+def _closed(model: nw.Model, answer: Answer):
+    """(evaluation, {contact key: (kind, index, overlap)}) of the closed contacts of a solved state;
+    kind "pair" or "wall", keys as ``ContactSet.keys``."""
+    T = _fill_T(model, answer.x, answer.T)
+    ev = nw.evaluate(model, nw.search(model, answer.x, T, 0.0, answer.active), answer.x, T)
+    cs = ev.cs
+    img = np.round(cs.shift / np.where(model.box > 0, model.box, 1)).astype(int)
+    out = {}
+    for c in np.flatnonzero(ev.gamma > 0):
+        out[(int(cs.i[c]), int(cs.j[c]), *img[c].tolist())] = ("pair", c, float(ev.gamma[c]))
+    for c in np.flatnonzero(ev.w_gamma > 0):
+        out[("w", int(cs.wall_i[c]), int(cs.wall_kind[c]))] = ("wall", c, float(ev.w_gamma[c]))
+    return ev, out
+
+
+def _opening(before, after, value_at, label) -> dict | None:
+    """Where the load path of a continuation opens, from its last two solved states, or None if the
+    hot-wall force is not falling.
+
+    The hot-wall force of a Hertzian network runs out as F^(2/3) (linear in
+    the overlaps, which change almost linearly along the path), so the root
+    of its linear extrapolation is the opening, to second order in the step.
+    Each closed contact's overlap, extrapolated the same way, says which
+    contacts open by then; with them taken out, the closed contacts either
+    still join the walls (a rearrangement the solver should follow: the
+    caller then reports a failure) or not (the load path is lost). Returns
+    {s, parameter, value, contacts, load_path_lost, message}.
+    """
+    (s0, m0, a0, F0), (s1, m1, a1, F1) = before, after
+    if not (0 <= F1 < F0):
+        return None
+    s_star = _opening_s(before, (s1, F1), math.inf)
+    _, c0 = _closed(m0, a0)
+    ev, c1 = _closed(m1, a1)
+    when = {key: s1 + g * (s1 - s0) / (c0[key][2] - g) for key, (_, _, g) in c1.items()
+            if key in c0 and c0[key][2] > g}
+    if not when:
+        return None
+    # the contacts open by s_star (with a hundredth of the last step to spare: a column's open together)
+    group = sorted((k for k, v in when.items() if v <= s_star + 1e-2 * (s1 - s0)), key=lambda k: when[k])
+    gamma, w_gamma = np.array(ev.gamma), np.array(ev.w_gamma)
+    for key in group:
+        kind, c, _ = c1[key]
+        (gamma if kind == "pair" else w_gamma)[c] = -1.0
+    opened = nw.Evaluation(cs=ev.cs, x=ev.x, T=ev.T, R=ev.R, data={**ev.data, "gamma": gamma, "w_gamma": w_gamma})
+    lost = not wall_connected(m1, opened, 0.0).any()
+    names = [f"{k[1]}-{m1.walls[k[2]]} wall" if k[0] == "w" else
+             f"{k[0]}-{k[1]}" + (f" (image {k[2]:+d},{k[3]:+d})" if any(k[2:]) else "") for k in group]
+    shown = ", ".join(names[:6]) + (f" and {len(names) - 6} more" if len(names) > 6 else "")
+    value = value_at(s_star)
+    message = (f"{'the load path opens' if lost else 'contacts open'} at {label[0]} = {value:.6g}{label[1]} (where "
+               f"the hot-wall force, {F1:.4g} N at {label[0]} = {value_at(s1):.6g}{label[1]}, reaches 0 by the "
+               f"F^(2/3) extrapolation of the last two solved states): {len(group)} of {len(c1)} closed contacts "
+               f"open by then, first {shown}"
+               + ("; with them open no chain of closed contacts joins the walls" if lost else
+                  "; the others still join the walls"))
+    return {"s": s_star, "parameter": label[0], "value": value, "contacts": names, "load_path_lost": lost,
+            "message": message}
 
 
 # ----------------------------------------------------------------- the entry point
@@ -742,8 +858,9 @@ def solve_packing(scene, **options):
     ``tol`` (on the verifier's relative per-sphere residual), ``max_iter``,
     ``continuation`` (auto and dT: in dT from dT = 0; strain: from a larger
     strain; none), ``validity`` (bound on a/R),
-    ``on_failure`` ("raise" or "return"), and ``guess``: a converged
-    PackingResult of the same packing (a warm start).
+    ``on_failure`` ("raise" or "return"), and ``guess``: a warm start, a
+    converged PackingResult of the same packing (its z scaled to this wall
+    gap) or an (x, T) pair (m, K).
     Raises ContactLost (no load path) or ConvergenceError.
     """
     from .result import PackingResult, quantities
@@ -783,17 +900,40 @@ def solve_packing(scene, **options):
 
 
 def _guess_state(guess, scene):
-    """(x, T) of a warm start from a converged PackingResult of the same packing (or None)."""
+    """(x, T) of a warm start: a converged PackingResult of the same packing, or an (x, T) pair (m, K; NaN
+    for unsolved spheres), or None.
+
+    A result solved at another wall gap has its z scaled to this scene's (the affine predictor of strain
+    continuation), so a neighbour at another strain starts with every sphere between the walls; one solved
+    at other wall temperatures has its T mapped linearly onto this scene's.
+    """
     if guess is None:
         return None
     from .result import PackingResult
 
-    if not isinstance(guess, PackingResult) or not guess.converged:
-        raise InvalidScene("guess: a warm start must be a converged PackingResult of the same packing", key="guess")
-    x, T = guess.state
-    if x.shape != (scene.n, 3):
+    walls = None
+    if isinstance(guess, PackingResult) and guess.converged:
+        x, T = guess.state
+        H = getattr(guess.scene, "H", None)
+        walls = (guess.scene.t_cold, guess.scene.t_hot)
+    elif isinstance(guess, tuple) and len(guess) == 2:
+        x, T = guess
+        H = None
+    else:
+        raise InvalidScene("guess: a warm start must be a converged PackingResult of the same packing or an (x, T) "
+                           "pair", key="guess")
+    x, T = np.array(x, dtype=float), np.array(T, dtype=float)
+    if x.shape != (scene.n, 3) or T.shape != (scene.n,):
         raise InvalidScene(f"guess holds {len(x)} spheres but the scene has {scene.n}", key="guess")
-    return np.array(x, dtype=float), np.array(T, dtype=float)
+    if not np.all(np.isfinite(x)):
+        raise InvalidScene("guess: the centres of a warm start must be finite", key="guess")
+    if H is not None and H > 0 and H != scene.H:
+        x[:, 2] *= scene.H / H
+    if walls is not None and walls != (scene.t_cold, scene.t_hot) and walls[1] != walls[0]:
+        # the neighbour's profile mapped onto this scene's wall temperatures (as a chain sweep's warm start):
+        # left as it is, the spheres next to a wall would start off by the whole change of its temperature
+        T = scene.t_cold + (T - walls[0]) * (scene.dT / (walls[1] - walls[0]))
+    return x, T
 
 
 def packing_warnings(model: nw.Model, q: dict, answer: Answer, bound: float) -> list[str]:

@@ -170,12 +170,16 @@ def run_chunk(plan: Plan, lo: int, hi: int, columns: bool = True, threads: int =
                                                           Pb["t_ref"], Pb["strain"].shape)[b]))
             retry.extend(rows[~okm & ~none].tolist())
     cut = False
+    warm = _WarmStarts(plan, last_varies, solve_one)
     for j in sorted(retry):
         if stopped():  # rows before j are final: the batch did them, or they were retried already
             cut, m = True, j
             idx, out, hi = tuple(a[:m] for a in idx), {k: v[:m] for k, v in out.items()}, lo + m
             break
-        _solve_alone(plan, int(flat[j]), j, out, solve_one)
+        if getattr(plan.group_scene(tuple(int(idx[a][j]) for a in plan.groups)), "is_packing", False):
+            _fill_row(out, j, warm.result(int(flat[j])))
+        else:
+            _solve_alone(plan, int(flat[j]), j, out, solve_one)
     text = plan.format_rows(idx, out)
     cols = None
     if columns:
@@ -211,22 +215,70 @@ def _system_getter(n: int, walls: tuple, law: str):
     return get
 
 
-def _solve_alone(plan: Plan, flat: int, j: int, out: dict, solve_one) -> None:
-    """The per-point fallback: ``thermoopt.solve`` with continuation; its failure becomes the row's message."""
+#: Packing points start from the answer of their neighbour towards their seed (``_WarmStarts``).
+PACKING_WARM_STARTS = True
+
+
+class _WarmStarts:
+    """Packing points solved one by one, each from the answer of its nearest neighbour along the last key.
+
+    Along the last key, a point's neighbour is the next point towards its
+    seed (``_seed_of``: the nearest position that is a multiple of
+    SEED_EVERY); the seed itself starts cold. So each point's start depends on
+    the grid alone, never on where a chunk begins: a neighbour outside the
+    chunk is solved here too (at most SEED_EVERY / 2 of them per chunk edge),
+    and any chunking gives the same rows. A neighbour without an equilibrium
+    gives no start (the point starts cold); a warm start that fails falls
+    back to the solver's own continuation (``solve_packing``).
+    """
+
+    def __init__(self, plan: Plan, along_last: bool, solve_one):
+        self.plan, self.along_last, self.solve_one = plan, along_last and PACKING_WARM_STARTS, solve_one
+        self.memo: dict = {}
+
+    def result(self, flat: int):
+        """The point's result (a PackingResult, possibly a failure) or an ``invalid scene`` message."""
+        if flat in self.memo:
+            return self.memo[flat]
+        n_last = self.plan.shape[-1]
+        seed = int(_seed_of(np.array([flat]), n_last)[0])
+        guess = None
+        if self.along_last and flat != seed:
+            near = self.result(flat - 1 if flat > seed else flat + 1)  # at most SEED_EVERY / 2 deep
+            guess = near if getattr(near, "converged", False) else None
+        res = _point_result(self.plan, flat, self.solve_one, guess)
+        for old in [f for f in self.memo if f < flat - SEED_EVERY]:  # never a start again: points go in order
+            del self.memo[old]
+        self.memo[flat] = res
+        return res
+
+
+def _point_result(plan: Plan, flat: int, solve_one, guess=None):
+    """``thermoopt.solve`` of one grid point (with continuation; a warm start ``guess`` if given): its result,
+    or the message of a point without one (invalid scene, solver error)."""
     try:
         scene = plan.point_scene(flat)
     except InvalidScene as exc:
-        out["message"][j] = f"invalid scene: {exc.detail}"
-        return
+        return f"invalid scene: {exc.detail}"
     with batch.casadi_lock():
         try:
-            r = solve_one(scene, on_failure="return")
+            return solve_one(scene, on_failure="return", **({"guess": guess} if guess is not None else {}))
         except NoEquilibrium as exc:  # pragma: no cover - on_failure="return" reports instead
-            out["message"][j] = str(exc).replace("\n", " ")
-            return
+            return str(exc).replace("\n", " ")
         except Exception as exc:  # noqa: BLE001 - one point's solver crash is that row's reason, not the sweep's end
-            out["message"][j] = f"solver error: {type(exc).__name__}: {exc}".replace("\n", " ")
-            return
+            return f"solver error: {type(exc).__name__}: {exc}".replace("\n", " ")
+
+
+def _solve_alone(plan: Plan, flat: int, j: int, out: dict, solve_one) -> None:
+    """The per-point fallback: ``thermoopt.solve`` with continuation; its failure becomes the row's message."""
+    _fill_row(out, j, _point_result(plan, flat, solve_one))
+
+
+def _fill_row(out: dict, j: int, r) -> None:
+    """Row j from a point's result, or its message (a str)."""
+    if isinstance(r, str):
+        out["message"][j] = r
+        return
     if r.converged:
         out["converged"][j] = True
         for name in ("force", "heat", "stress", "k_eff"):
