@@ -624,8 +624,47 @@ def _attempt(scene, model, x, T, opts, order):
             return a
         unstable = a
     if unstable is not None:
-        return unstable
+        return _leave_saddle(model, unstable, opts) or unstable
     raise last_exc
+
+
+#: Size of the push off a saddle, relative to the smallest radius (far above the solve's resolution, far
+#: below any contact's reach).
+SADDLE_PUSH = 1e-4
+
+
+def _leave_saddle(model: nw.Model, saddle: Answer, opts: dict) -> Answer | None:
+    """A stable equilibrium next to an unstable one, or None.
+
+    Newton on the force balance converges to saddles as readily as to
+    minima. A compressed fcc lattice, solved from its affine start, ends on
+    one whose in-plane contacts stay just open; pushed a ten-thousandth of a
+    radius along the negative curvature (either way), Newton finds the stable
+    state next to it, with those contacts closed and the same wall force.
+    Where no such state exists (the frictionless sc and bcc lattices, whose stable
+    states have collapsed: docs/packings.md) the saddle is reported, with
+    its warning.
+    """
+    T = _fill_T(model, saddle.x, saddle.T)
+    cs = nw.search(model, saddle.x, T, search_margin(model), saddle.active)
+    sys = _System(model, cs, saddle.active, saddle.x, T, "mechanics")
+    _, v = stiffness_eigen(model, nw.evaluate(model, cs, saddle.x, T, derivatives=True), sys)
+    if v is None or not np.abs(v).max() > 0:
+        return None
+    dx = sys.state(v)[0] - saddle.x
+    size = SADDLE_PUSH * float(model.R_ref.min())
+    for push in (dx, -dx):
+        x = saddle.x + push * (size / float(np.abs(push).max()))
+        try:
+            a = solve_network(model, x, T, "newton", opts["tol"], opts["max_iter"], [])
+        except NoEquilibrium:
+            continue
+        lam = stability(model, a)
+        if lam is not None and lam >= UNSTABLE:
+            a.min_eigenvalue = lam
+            a.iterations += saddle.iterations
+            return a
+    return None
 
 
 def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
@@ -706,13 +745,14 @@ def continuation_strain(scene, opts: dict, order: list[str]) -> Answer:
 
 #: Smallest continuation step (a fraction of the path) before a path is given up.
 MIN_STEP = 1 / 64
-#: Once the hot-wall force has fallen below LOSS_NEAR of its start, the path approaches the opening that
-#: its extrapolation predicts by halving the distance to it, down to OPENING_GAP (a fraction of the path);
-#: then one step beyond it either fails (the load path is lost there) or not (a contact closed in time).
+#: Once the hot-wall force falls (below LOSS_NEAR of its start), the path approaches the opening that its
+#: extrapolation predicts by halving the distance to it, down to OPENING_GAP (a fraction of the path); then
+#: one step beyond it either fails (the load path is lost there) or not (a contact closed in time). Steps
+#: past the predicted opening would only fail, and a failed attempt costs ten solved ones.
 #: The approach also ends where the force is down to OPENING_FORCE of its start: below, the solver's relative
 #: tolerance meets the rounding of forces 1e4 times below the scale, and the extrapolation over the
 #: remaining (F/F0)^(2/3) = 2e-3 of the last step is exact to far better than the step.
-LOSS_NEAR, OPENING_GAP, OPENING_FORCE = 0.25, 1e-7, 1e-4
+LOSS_NEAR, OPENING_GAP, OPENING_FORCE = 1.0, 1e-7, 1e-4
 
 
 def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tuple, name: str) -> Answer:
