@@ -18,6 +18,7 @@ import numpy as np
 from .. import contacts as contact_laws
 from .. import scene as chain_scene
 from ..errors import InvalidScene
+from ..loads import WallLoad
 from ..materials import Material
 from .geometry import SIDES, Packing
 from .keys import LATTICES, LATTICES_2D, PACKING_KEYS
@@ -31,24 +32,18 @@ _LIMIT_CELLS = 100_000
 
 
 @dataclass(frozen=True, eq=False)
-class PackingScene:
+class PackingScene(WallLoad):
     """A validated packing between two walls, its load and how to solve it; frozen.
 
-    ``packing``: the geometry at t_ref (``thermoopt.packing.Packing``);
-    ``strain`` compresses its H0; ``t_cold``, ``t_hot``, ``t_ref`` (K);
-    ``h_cold``, ``h_hot`` (W/(m^2 K), inf for a perfect wall); ``contact``:
+    ``packing``: the geometry at t_ref (``thermoopt.packing.Packing``); the
+    load: the fields of ``loads.WallLoad``, whose ``strain`` compresses the
+    packing's H0; ``contact``:
     the contact law's name. ``spec``: the validated ``[packing]`` keys (for
     the chain reduction of ``auto``); ``data``: the tables as given.
     """
 
     title: str
     packing: Packing
-    strain: float
-    t_cold: float
-    t_hot: float
-    t_ref: float
-    h_cold: float
-    h_hot: float
     solve_options: Mapping = field(repr=False)
     spec: Mapping = field(repr=False)
     data: Mapping = field(repr=False)
@@ -63,11 +58,6 @@ class PackingScene:
     def n(self) -> int:
         """Number of spheres."""
         return self.packing.n
-
-    @property
-    def dT(self) -> float:
-        """t_hot - t_cold (K)."""
-        return self.t_hot - self.t_cold
 
     @property
     def H(self) -> float:
@@ -96,7 +86,7 @@ class PackingScene:
     @classmethod
     def _build(cls, data: dict, source: str | None, packing: Packing | None = None) -> "PackingScene":
         for name in ("load", "solve", "model"):
-            chain_scene._check_keys(data.get(name, {}), name)
+            chain_scene.check_keys(data.get(name, {}), name)
         if "cma" in data:
             raise InvalidScene("[cma] applies to chains; the continuum model is not defined for packings",
                                key="cma")
@@ -105,7 +95,7 @@ class PackingScene:
         pk = data.get("packing", {})
         for key in pk:
             if key not in PACKING_KEYS:
-                raise chain_scene._unknown(key, "[packing]", list(PACKING_KEYS))
+                raise chain_scene.unknown_key(key, "[packing]", list(PACKING_KEYS))
         if "load" not in data:
             raise InvalidScene("missing table [load] (it needs strain, t_cold, t_hot)", key="load")
         for key in ("strain", "t_cold", "t_hot"):
@@ -114,26 +104,26 @@ class PackingScene:
                                    key=f"load.{key}")
         title = data.get("title", "")
         if not isinstance(title, str):
-            raise InvalidScene(f"title = {chain_scene._show(title)} must be a string", key="title")
+            raise InvalidScene(f"title = {chain_scene.show_value(title)} must be a string", key="title")
         load = _load(data["load"])
         solve = dict(chain_scene.SOLVE_DEFAULTS)
         solve.update(data.get("solve", {}))
         solve = validate_packing_options(solve, prefix="solve.")
-        contact = chain_scene._choice(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
+        contact = chain_scene.choose(data.get("model", {}).get("contact", contact_laws.DEFAULT), "model.contact",
                                       tuple(contact_laws.LAWS))
         packing, spec = (packing, {"sides": packing.sides}) if packing is not None else _packing(pk, source)
         alpha = packing.per_particle("alpha")
-        chain_scene._check_thermal_change(alpha, load["t_cold"], load["t_hot"], load["t_ref"], False)
-        frozen = chain_scene._freeze(data)
-        return cls(title=title, packing=packing, solve_options=chain_scene._freeze(solve),
-                   spec=chain_scene._freeze(spec), data=frozen, source=source, contact=contact,
+        chain_scene.check_thermal_change(alpha, load["t_cold"], load["t_hot"], load["t_ref"], False)
+        frozen = chain_scene.freeze(data)
+        return cls(title=title, packing=packing, solve_options=chain_scene.freeze(solve),
+                   spec=chain_scene.freeze(spec), data=frozen, source=source, contact=contact,
                    sweep_table=frozen.get("sweep"), **load)
 
     def replace(self, overrides: Mapping[str, Any] | None = None, **dotted: Any) -> "PackingScene":
         """A new, validated scene with dotted keys changed, e.g. ``{"load.t_hot": 900}``."""
         changes = dict(overrides or {})
         changes.update({k.replace("__", "."): v for k, v in dotted.items()})
-        data = chain_scene._thaw(self.data)
+        data = chain_scene.thaw(self.data)
         for key, value in changes.items():
             chain_scene.set_dotted(data, key, value)
         if "packing" not in data:  # a scene made from_packing: same spheres, changed tables
@@ -144,12 +134,12 @@ class PackingScene:
         return chain_scene.Scene.from_dict(data, source=self.source)
 
     def without_sweep(self) -> "PackingScene":
-        data = {k: v for k, v in chain_scene._thaw(self.data).items() if k != "sweep"}
+        data = {k: v for k, v in chain_scene.thaw(self.data).items() if k != "sweep"}
         return chain_scene.Scene.from_dict(data, source=self.source)
 
     def to_dict(self) -> dict:
         """The scene's tables as given, as plain mutable dicts."""
-        return chain_scene._thaw(self.data)
+        return chain_scene.thaw(self.data)
 
     def __copy__(self):
         return self
@@ -160,7 +150,7 @@ class PackingScene:
     def __reduce__(self):
         if "packing" not in self.data:
             return (_from_packing, (self.packing, self.to_dict()))
-        return (chain_scene._rebuild, (self.to_dict(), self.source))
+        return (chain_scene.rebuild_scene, (self.to_dict(), self.source))
 
     def __repr__(self) -> str:
         return f"PackingScene({self.title!r}: {self.describe()})"
@@ -191,7 +181,7 @@ def validate_packing_options(opts: Mapping, prefix: str = "") -> dict:
 
 
 def _load(load: Mapping) -> dict:
-    n = chain_scene._number
+    n = chain_scene.number_value
     temp = "a temperature > 0 K"
     t_cold = n(load["t_cold"], "load.t_cold", temp, lambda v: v > 0)
     out = {
@@ -200,9 +190,9 @@ def _load(load: Mapping) -> dict:
         "t_hot": n(load["t_hot"], "load.t_hot", temp, lambda v: v > 0),
         "t_ref": n(load.get("t_ref", t_cold), "load.t_ref", temp, lambda v: v > 0),
     }
-    h_wall = chain_scene._h_value(load.get("h_wall", math.inf), "load.h_wall")
-    out["h_cold"] = chain_scene._h_value(load["h_cold"], "load.h_cold") if "h_cold" in load else h_wall
-    out["h_hot"] = chain_scene._h_value(load["h_hot"], "load.h_hot") if "h_hot" in load else h_wall
+    h_wall = chain_scene.h_value(load.get("h_wall", math.inf), "load.h_wall")
+    out["h_cold"] = chain_scene.h_value(load["h_cold"], "load.h_cold") if "h_cold" in load else h_wall
+    out["h_hot"] = chain_scene.h_value(load["h_hot"], "load.h_hot") if "h_hot" in load else h_wall
     if out["h_cold"] == 0 and out["h_hot"] == 0:
         raise InvalidScene("load.h_wall: both walls are insulating (h = 0), so the temperatures are undetermined; "
                            "allowed: h > 0 at one wall at least", key="load.h_wall")
@@ -210,24 +200,14 @@ def _load(load: Mapping) -> dict:
 
 
 def _materials(pk: Mapping) -> list[Material]:
-    if "material" in pk and "materials" in pk:
-        raise InvalidScene("give packing.material or packing.materials, not both", key="packing.materials")
-    if "materials" in pk:
-        spec = pk["materials"]
-        if not isinstance(spec, (list, tuple)) or not spec:
-            raise InvalidScene(f"packing.materials = {chain_scene._show(spec)}; allowed: "
-                               f"{PACKING_KEYS['materials']}", key="packing.materials")
-        return [chain_scene._material(m, f"packing.materials[{i}]") for i, m in enumerate(spec)]
-    if "material" in pk:
-        return [chain_scene._material(pk["material"], "packing.material")]
-    raise InvalidScene(f"missing required key packing.material (or packing.materials): {PACKING_KEYS['material']}",
-                       key="packing.material")
+    # packings take no [T, value] tables: a table is refused rather than ignored
+    return chain_scene.materials_of(pk, "packing", PACKING_KEYS["materials"], PACKING_KEYS["material"])
 
 
 def _packing(pk: Mapping, source: str | None) -> tuple[Packing, dict]:
     """The Packing of a [packing] table and its validated keys."""
-    n = chain_scene._number
-    sides = chain_scene._choice(pk.get("sides", "periodic"), "packing.sides", SIDES)
+    n = chain_scene.number_value
+    sides = chain_scene.choose(pk.get("sides", "periodic"), "packing.sides", SIDES)
     if ("lattice" in pk) == ("file" in pk):
         key = "packing.lattice" if "file" not in pk else "packing.file"
         raise InvalidScene(f"{key}: [packing] needs exactly one of packing.lattice (" + ", ".join(LATTICES)
@@ -242,13 +222,13 @@ def _packing(pk: Mapping, source: str | None) -> tuple[Packing, dict]:
     mats = _materials(pk)
     if "box" in pk:
         raise InvalidScene("packing.box applies to packing.file; a lattice sets its own box", key="packing.box")
-    kind = chain_scene._choice(pk["lattice"], "packing.lattice", LATTICES)
+    kind = chain_scene.choose(pk["lattice"], "packing.lattice", LATTICES)
     dim = 2 if kind in LATTICES_2D else 3
     if "cells" not in pk:
         raise InvalidScene(f"missing required key packing.cells: {PACKING_KEYS['cells']}", key="packing.cells")
     cells = pk["cells"]
     if not isinstance(cells, (list, tuple)) or len(cells) != dim:
-        raise InvalidScene(f"packing.cells = {chain_scene._show(cells)}; allowed: {dim} integers >= 1 for a "
+        raise InvalidScene(f"packing.cells = {chain_scene.show_value(cells)}; allowed: {dim} integers >= 1 for a "
                            f"{kind} lattice ({'[nx, nz]' if dim == 2 else '[nx, ny, nz]'})", key="packing.cells")
     cells = [n(c, "packing.cells", f"{dim} integers, 1 <= each <= {_LIMIT_CELLS:,}",
                lambda v: 1 <= v <= _LIMIT_CELLS, integer=True) for c in cells]
@@ -273,7 +253,7 @@ def _from_file(pk: Mapping, mats: list[Material], sides: str, source: str | None
     """A packing read by ``thermoopt.packing.files`` (CSV or LAMMPS/LIGGGHTS dump)."""
     path = pk["file"]
     if not isinstance(path, str) or not path.strip():
-        raise InvalidScene(f"packing.file = {chain_scene._show(path)}; allowed: {PACKING_KEYS['file']}",
+        raise InvalidScene(f"packing.file = {chain_scene.show_value(path)}; allowed: {PACKING_KEYS['file']}",
                            key="packing.file")
     if source and not os.path.isabs(path):
         path = os.path.join(os.path.dirname(os.path.abspath(source)), path)
@@ -285,9 +265,9 @@ def _from_file(pk: Mapping, mats: list[Material], sides: str, source: str | None
     box = pk.get("box")
     if box is not None:
         if not isinstance(box, (list, tuple)) or len(box) != 3:
-            raise InvalidScene(f"packing.box = {chain_scene._show(box)}; allowed: {PACKING_KEYS['box']}",
+            raise InvalidScene(f"packing.box = {chain_scene.show_value(box)}; allowed: {PACKING_KEYS['box']}",
                                key="packing.box")
-        box = [n_ for n_ in (chain_scene._number(b, "packing.box", PACKING_KEYS["box"], lambda v: v >= 0)
+        box = [n_ for n_ in (chain_scene.number_value(b, "packing.box", PACKING_KEYS["box"], lambda v: v >= 0)
                              for b in box)]
     if len(mats) == 1 and "material" in pk:  # one material for every sphere
         table, default = None, mats[0]
