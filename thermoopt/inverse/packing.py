@@ -39,6 +39,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .. import scene as chain_scene
+from ..model import COLD_WALL, HOT_WALL
 from ..errors import ConvergenceError, ContactLost, InvalidData, InvalidScene, NoEquilibrium
 from ..packing import linalg
 from ..packing import network as nw
@@ -271,7 +272,7 @@ class PackingProblem:
         sc = self.scene.replace(load) if load else self.scene
         if any(p.field for p in self.free):
             packing = dataclasses.replace(sc.packing, materials=tuple(mats))
-            chain_scene._check_thermal_change(packing.per_particle("alpha"), sc.t_cold, sc.t_hot, sc.t_ref, False)
+            chain_scene.check_thermal_change(packing.per_particle("alpha"), sc.t_cold, sc.t_hot, sc.t_ref, False)
             sc = dataclasses.replace(sc, packing=packing)
         return sc
 
@@ -400,11 +401,12 @@ class PackingProblem:
         data = sc.to_dict()
         pk = data.get("packing", {})
         fitted = {m.name.lower(): _inline(m) for m in sc.packing.materials}
-        if "material" in pk:
-            pk["material"] = fitted[chain_scene._material(pk["material"], "packing.material").name.lower()]
-        elif "materials" in pk:
-            pk["materials"] = [fitted.get(chain_scene._material(e, "packing.materials").name.lower(), e)
-                               for e in pk["materials"]]
+        if "material" in pk or "materials" in pk:
+            given = chain_scene.materials_of(pk, "packing", "materials", "material")
+            if "material" in pk:
+                pk["material"] = fitted.get(given[0].name.lower(), pk["material"])
+            else:
+                pk["materials"] = [fitted.get(m.name.lower(), e) for m, e in zip(given, pk["materials"])]
         try:
             out = chain_scene.Scene.from_dict(data, source=sc.source) if pk else None
         except InvalidScene:
@@ -443,7 +445,7 @@ class PackingProblem:
         for p in self.free:
             if p.kind == "h":
                 for wall in p.targets:
-                    sel = j == (nw.COLD if wall == "h_cold" else nw.HOT)
+                    sel = j == (COLD_WALL if wall == "h_cold" else HOT_WALL)
                     if sel.any():
                         msg = contact_limited(p.name, wall, getattr(pt.P, wall), float(a[sel].mean()),
                                               float(k[sel].mean()))
