@@ -11,7 +11,9 @@ and its answer classified:
   property of frictionless sc, bcc and square lattices, docs/packings.md);
 - ``lost (checked)``: ContactLost, and confirmed: either the solver proved
   the packing loose, or the continuation located the opening at
-  t_hot* and the point 1 % of the way back from t_hot* towards t_cold solves;
+  t_hot* between t_cold and t_hot, and the point 10 % of the way back from
+  t_hot* towards t_cold solves (closer, at 1 %, the inner solves can stall at
+  the verifier's tolerance: docs/packings.md);
 - ``lost (unchecked)``: ContactLost whose opening does not check out;
 - ``no convergence``: ConvergenceError; ``error``: anything else.
 
@@ -73,7 +75,7 @@ def classify(make, strain: float, t_hot: float) -> dict:
         else:
             t_star = opening["value"]
             row["opening"] = f"{t_star:.6g}"
-            back = t_star + 0.01 * (LOAD["t_cold"] - t_star)
+            back = t_star + 0.1 * (LOAD["t_cold"] - t_star)
             try:
                 ok = thermoopt.solve(make(strain, back)).converged
             except Exception:  # noqa: BLE001 - the check point failing is what is being recorded

@@ -20,7 +20,10 @@ examples:
 measured.csv: a header and one row per measured particle: particle (1-based),
 u (m) and/or T (K), optionally sigma_u / sigma_T; an empty cell is 'not measured'.
 Free parameters: h_wall, h_cold, h_hot, alpha, E, k, nu, t_ref, strain; per
-material alpha:NAME (also E, k, nu), per particle alpha[m].
+material alpha:NAME (also E, k, nu), per particle alpha[m] (chains only).
+A [packing] scene: u is each sphere's z displacement (m); rows with
+particle = wall give the hot wall's u (strain H0), force (N) and heat (W),
+with optional sigma_force, sigma_heat (docs/fitting.md, "Packing scenes").
 
 exit status: 0 converged; 2 invalid scene, data or arguments; 3 no equilibrium
 at any start, or the fit did not converge (the JSON is still printed).

@@ -627,9 +627,9 @@ def _attempt(scene, model, x, T, opts, order):
     raise last_exc
 
 
-#: Size of the push off a saddle, relative to the smallest radius (far above the solve's resolution, far
-#: below any contact's reach).
-SADDLE_PUSH = 1e-4
+#: Size of the push off a saddle, relative to the smallest radius: far above the solve's resolution, a tenth
+#: of the overlaps at strain 0.005 (an fcc lattice at strain 0.03 needs more than 1e-4 R to leave its saddle).
+SADDLE_PUSH = 1e-3
 
 
 def _leave_saddle(model: nw.Model, saddle: Answer, opts: dict) -> Answer | None:
@@ -637,9 +637,11 @@ def _leave_saddle(model: nw.Model, saddle: Answer, opts: dict) -> Answer | None:
 
     Newton on the force balance converges to saddles as readily as to
     minima. A compressed fcc lattice, solved from its affine start, ends on
-    one whose in-plane contacts stay just open; pushed a ten-thousandth of a
-    radius along the negative curvature (either way), Newton finds the stable
-    state next to it, with those contacts closed and the same wall force.
+    one whose in-plane contacts stay just open; pushed a thousandth of a
+    radius along the negative curvature (either way) or, where that leads
+    back (fcc at strain 0.01), along a fixed pseudo-random lateral direction,
+    Newton finds the stable state next to it, with those contacts closed and
+    the same wall force.
     Where no such state exists (the frictionless sc and bcc lattices, whose stable
     states have collapsed: docs/packings.md) the saddle is reported, with
     its warning.
@@ -648,11 +650,16 @@ def _leave_saddle(model: nw.Model, saddle: Answer, opts: dict) -> Answer | None:
     cs = nw.search(model, saddle.x, T, search_margin(model), saddle.active)
     sys = _System(model, cs, saddle.active, saddle.x, T, "mechanics")
     _, v = stiffness_eigen(model, nw.evaluate(model, cs, saddle.x, T, derivatives=True), sys)
-    if v is None or not np.abs(v).max() > 0:
-        return None
-    dx = sys.state(v)[0] - saddle.x
+    pushes = []
+    if v is not None and np.abs(v).max() > 0:
+        dx = sys.state(v)[0] - saddle.x
+        pushes += [dx, -dx]
+    # the lowest mode alone can lead back (an fcc lattice at strain 0.01): a fixed pseudo-random lateral push too
+    lateral = np.zeros(3)
+    lateral[[a for a in model.axes if a != 2]] = 1.0
+    pushes.append(np.random.default_rng(0).standard_normal(saddle.x.shape) * lateral)  # seeded: reproducible
     size = SADDLE_PUSH * float(model.R_ref.min())
-    for push in (dx, -dx):
+    for push in pushes:
         x = saddle.x + push * (size / float(np.abs(push).max()))
         try:
             a = solve_network(model, x, T, "newton", opts["tol"], opts["max_iter"], [])
