@@ -83,7 +83,8 @@ def thermal_growth(P, T):
     tabulated alpha from t_ref to T."""
     tabs = P.get("tables")
     if tabs and "alpha" in tabs:
-        return P["radius"] * properties.per_particle_growth(tabs["alpha"], P["alpha"], T, P["t_ref"])
+        return P["radius"] * properties.per_particle_growth(tabs["alpha"], P["alpha"], T, P["t_ref"],
+                                                            knot_corrections(P, "alpha"))
     return P["radius"] * P["alpha"] * (T - P["t_ref"])
 
 
@@ -96,8 +97,48 @@ def at_temperature(P, T):
     Pt = {key: v for key, v in P.items() if key != "_materials"}
     for f, per in tabs.items():
         if f != "alpha":  # alpha enters through its integral (thermal_growth)
-            Pt[f] = properties.per_particle(per, P[f], T)
+            Pt[f] = properties.per_particle(per, P[f], T, knot_corrections(P, f))
     return Pt
+
+
+#: The parameter key of the per-knot corrections of a structure's tables (0: each table as the scene gives it).
+KNOTS = "knots"
+
+
+def table_knots(tables) -> tuple:
+    """((field, Table), ...): the distinct tables of a structure (``tables`` as in ``P["tables"]`` or
+    ``used_tables``), in order. Their knots follow the constant layout at the end of the parameter
+    vector, one correction per knot, so one entry of a table is a parameter (a fit or a sensitivity
+    moves it) while the tables stay structure."""
+    items = tables.items() if isinstance(tables, dict) else tables
+    out = []
+    for f, per in items:
+        for e in per:
+            if e is not None and (f, e[0]) not in out:
+                out.append((f, e[0]))
+    return tuple(out)
+
+
+def knot_slices(tables) -> dict:
+    """{(field, Table): slice of ``P[KNOTS]``} for the distinct tables of a structure."""
+    out, off = {}, 0
+    for key in table_knots(tables):
+        out[key] = slice(off, off + len(key[1].t))
+        off += len(key[1].t)
+    return out
+
+
+def knot_count(tables) -> int:
+    """Number of knot corrections (parameter entries) of a structure's tables."""
+    return sum(len(t.t) for _, t in table_knots(tables))
+
+
+def knot_corrections(P, field: str) -> dict | None:
+    """{Table: its per-knot corrections} for the tables of ``field`` (None where P carries none)."""
+    d = P.get(KNOTS)
+    if d is None:
+        return None
+    return {t: d[sl] for (f, t), sl in knot_slices(P["tables"]).items() if f == field}
 
 
 def material_constants(P) -> dict:
@@ -124,12 +165,20 @@ def material_constants(P) -> dict:
     half = _cat(0.5 * ones[0], ones[1:-1], 0.5 * ones[-1])
     out = {"E_star": E_star, "k_star": laws.harmonic_conductivity(k_l, k_r), "half": half,
            "X": reference_centres(P["radius"]), "L0": 2 * (ca.sum1(P["radius"]) if symbolic else np.sum(P["radius"], axis=0))}
-    for f in fields:  # a wall contact is the particle and its ghost: the particle's own value
+    out.update(contact_fields(P, law))
+    if not symbolic and isinstance(P, dict):
+        P["_materials"] = (arrays, out)
+    return out
+
+
+def contact_fields(P, law) -> dict:
+    """Per-contact values of the law's material fields (e.g. p_y, Pa): a pair takes ``law.pair_value``
+    of its two particles', a wall contact its particle's own (the ghost is the same material)."""
+    out = {}
+    for f in law.material_fields:
         v = P[f]
         l, r = _lr(v)
         out[f] = _cat(v[0], law.pair_value(f, l, r), v[-1])
-    if not symbolic and isinstance(P, dict):
-        P["_materials"] = (arrays, out)
     return out
 
 
@@ -224,19 +273,30 @@ class Scales:
     T_s: float
 
 
-def scales_for(scene) -> Scales:
+def _strain_scale(scene) -> tuple[float, float]:
+    """(mean radius (m), expected effective strain): the affine compression plus the mean thermal growth."""
     Rm = float(np.mean(scene.radius))
-    T_s = max(abs(scene.dT), 1.0)
     theta = 0.5 * (scene.t_cold + scene.t_hot) - scene.t_ref
-    eps_s = max(scene.strain + float(np.mean(scene.alpha)) * theta, scene.strain)
-    gamma_s = 2 * Rm * eps_s
+    return Rm, max(scene.strain + float(np.mean(scene.alpha)) * theta, scene.strain)
+
+
+def force_scale(scene, law=None) -> float:
+    """F_s (N): the force of ``law`` (default the scene's) at the affine overlap of a wall contact on
+    first loading. It only sets units; ``law`` lets a scene be solved with its law's elastic range."""
+    Rm, eps_s = _strain_scale(scene)
     Eg = float(np.mean(laws.ghost_modulus(scene.E, scene.nu)))
-    # the scale is the law's force of the affine overlap on first loading (it only sets units)
-    law = contacts.get(getattr(scene, "contact", contacts.DEFAULT))
+    law = contacts.get(getattr(scene, "contact", contacts.DEFAULT)) if law is None else law
     c = {"E_star": Eg, "R_star": Rm / 2}
     c.update({f: float(np.min(getattr(scene, f))) for f in law.material_fields})
     c.update({h: 0.0 for h in law.history})
-    F_s = float(law.force(gamma_s, c))
+    return float(law.force(2 * Rm * eps_s, c))
+
+
+def scales_for(scene) -> Scales:
+    Rm, eps_s = _strain_scale(scene)
+    T_s = max(abs(scene.dT), 1.0)
+    gamma_s = 2 * Rm * eps_s
+    F_s = force_scale(scene)
     a = np.sqrt(gamma_s * scene.radius / 2)
     k = scene.k
     resist = 1 / float(laws.wall_conductance(a[0], k[0], scene.h_cold)) if scene.h_cold > 0 else math.inf
@@ -262,23 +322,49 @@ def parameters(scene, sc: Scales) -> dict:
     for name in history:  # the reference state: nothing has been loaded yet
         P[name] = np.zeros(scene.n + 1)
     tables = used_tables(scene)
-    if tables:  # temperature-dependent properties: part of the structure, not of the vector
+    if tables:  # temperature-dependent properties: part of the structure; their knot corrections are parameters
         P["tables"] = dict(tables)
+        P[KNOTS] = np.zeros(knot_count(tables))
     return P
+
+
+def for_law(P: dict, law, F_s: float) -> dict:
+    """``P`` as the parameters of the same scene under another contact law ``law`` with force scale
+    ``F_s`` (N): what ``parameters`` gives for that scene, derived instead of rebuilt. The fields,
+    history and field tables of P's law that ``law`` lacks are dropped; the material constants
+    (computed once here) are shared, so neither parameter set recomputes them."""
+    own = set(law_arrays(law_of(P))[0] + law_arrays(law_of(P))[1]) - set(law_arrays(law)[0] + law_arrays(law)[1])
+    mc = material_constants(P)
+    out = {k: v for k, v in P.items() if k not in own and k not in ("_materials", "tables")}
+    out.update(law=law, F_s=F_s)
+    tables = {f: per for f, per in P.get("tables", {}).items() if f not in own}
+    out.pop(KNOTS, None)
+    if tables:
+        out["tables"] = tables
+        old = knot_slices(P["tables"])
+        d = P.get(KNOTS, np.zeros(knot_count(P["tables"])))
+        out[KNOTS] = np.concatenate([np.asarray(d[old[key]], dtype=float) for key in table_knots(tables)])
+    arrays = (P["radius"], P["E"], P["nu"], P["k"]) + tuple(P[f] for f in law.material_fields)
+    out["_materials"] = (arrays, {k: v for k, v in mc.items() if k not in own})
+    return out
 
 
 def used_tables(scene) -> tuple:
     """The scene's tabulated properties that its model uses: the material arrays and its law's fields
     (a p_y table under the elastic law changes nothing, so it does not change the structure either)."""
+    tables = getattr(scene, "tables", ())
+    if not tables:  # the usual case, asked on every solve (model_of)
+        return ()
     used = set(ARRAYS) | set(law_arrays(scene.contact)[0])
-    return tuple((f, per) for f, per in getattr(scene, "tables", ()) if f in used)
+    return tuple((f, per) for f, per in tables if f in used)
 
 
 def parameter_vector(P: dict) -> np.ndarray:
     """Flatten ``P`` in the layout of the CasADi parameter vector (inf walls as 0: unused)."""
     head = [0.0 if math.isinf(P[s]) else float(P[s]) for s in SCALARS]
     fields, history = law_arrays(law_of(P))
-    return np.concatenate([head] + [np.asarray(P[a], dtype=float) for a in ARRAYS + fields + history])
+    knots = [np.asarray(P.get(KNOTS, np.zeros(knot_count(P["tables"]))), dtype=float)] if P.get("tables") else []
+    return np.concatenate([head] + [np.asarray(P[a], dtype=float) for a in ARRAYS + fields + history] + knots)
 
 
 def unpack(p, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT, tables: tuple = ()) -> dict:
@@ -300,13 +386,15 @@ def unpack(p, n: int, perfect: tuple[bool, bool], law: str = contacts.DEFAULT, t
     for name in history:
         P[name] = p[off: off + n + 1]
         off += n + 1
+    if tables:
+        P[KNOTS] = p[off: off + knot_count(tables)]
     return P
 
 
-def parameter_count(n: int, law=contacts.DEFAULT) -> int:
-    """Length of the parameter vector of a chain of ``n`` particles under ``law``."""
+def parameter_count(n: int, law=contacts.DEFAULT, tables: tuple = ()) -> int:
+    """Length of the parameter vector of a chain of ``n`` particles under ``law`` with ``tables``."""
     fields, history = law_arrays(law)
-    return len(SCALARS) + (len(ARRAYS) + len(fields)) * n + len(history) * (n + 1)
+    return len(SCALARS) + (len(ARRAYS) + len(fields)) * n + len(history) * (n + 1) + knot_count(tables)
 
 
 def split(z, P):

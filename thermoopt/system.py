@@ -19,6 +19,9 @@ from . import chain, implicit
 #: functions (MX) instead of one scalar expression graph (SX), to bound memory.
 SX_LIMIT = 50_000
 
+#: The Newton rootfinders stop when a step is at most this (inf-norm of the scaled unknowns): CasADi's abstolStep.
+ABSTOL_STEP = 1e-14
+
 
 class ChainSystem:
     """CasADi functions of a chain with ``n`` particles and the given perfect walls.
@@ -29,7 +32,7 @@ class ChainSystem:
 
     def __init__(self, n: int, perfect: tuple[bool, bool], law: str = "hertz", tables: tuple = ()):
         self.n, self.perfect, self.law, self.tables = n, perfect, law, tables
-        self.n_p = chain.parameter_count(n, law)
+        self.n_p = chain.parameter_count(n, law, tables)
         Sym = ca.SX if n <= SX_LIMIT else ca.MX
         z = Sym.sym("z", 2 * n)
         p = Sym.sym("p", self.n_p)
@@ -54,11 +57,11 @@ class ChainSystem:
         key = ("rf", plugin, tol, max_iter)
         if key not in self._cache:
             if plugin == "newton":
-                opts = {"abstol": tol, "abstolStep": 1e-14, "max_iter": max_iter, "linear_solver": "csparse",
+                opts = {"abstol": tol, "abstolStep": ABSTOL_STEP, "max_iter": max_iter, "linear_solver": "csparse",
                         "error_on_fail": False, "line_search": True}
             elif plugin == "fast_newton":
                 # no line search; used by ``auto`` from the expansion start, with fallbacks
-                opts = {"abstol": tol, "abstolStep": 1e-14, "max_iter": max_iter, "linear_solver": "csparse",
+                opts = {"abstol": tol, "abstolStep": ABSTOL_STEP, "max_iter": max_iter, "linear_solver": "csparse",
                         "error_on_fail": False}
             elif plugin == "kinsol":
                 opts = {"abstol": tol, "max_iter": max_iter, "strategy": "linesearch",

@@ -57,7 +57,7 @@ class ContactLaw:
 
     def has(self, *capabilities: str) -> bool:
         """True if the law offers every one of ``capabilities`` (what a fast path declares it needs)."""
-        return all(cap in self.capabilities for cap in capabilities)
+        return self.capabilities.issuperset(capabilities)  # (a set test in C: asked several times per solve)
 
     # -- the law: overlap -> force, radius, energy, stiffness
     def force(self, gamma, c: ContactConstants):
@@ -100,6 +100,12 @@ class ContactLaw:
 
     def yielded(self, gamma, c: ContactConstants):
         """True where a contact at overlap ``gamma`` has left the elastic range (never, for an elastic law)."""
+        return 0 * gamma > 0
+
+    def in_elastic_range(self, gamma, c: ContactConstants):
+        """True where a contact at overlap ``gamma`` (m), with the history in ``c``, is exactly the
+        ``elastic_range`` law: same force, radius and energy, and a history that this state leaves
+        as it found it. Never, for a law without an elastic range (numpy only: a routing test)."""
         return 0 * gamma > 0
 
     def pair_value(self, field: str, left, right):
