@@ -93,6 +93,8 @@ def test_packing_data_errors_name_the_row_and_column(tmp_path):
     good = {"particle": [1, 2], "T": [400.0, 410.0]}
     with pytest.raises(InvalidScene, match="not one sphere"):
         fit(scene, good, ["alpha[2]"])
+    with pytest.raises(InvalidScene, match="no table entries"):
+        fit(scene, good, ["k@500"])
     with pytest.raises(InvalidScene, match="formulation = 'full'"):
         fit(scene, good, ["h_wall"], formulation="full")
     with pytest.raises(InvalidScene, match="no particle of material 'Al'"):

@@ -205,6 +205,10 @@ def parse_packing_free(scene, names: Sequence[str], bounds: Mapping[str, Sequenc
         if "[" in text:
             raise InvalidScene(f"free parameter {raw!r}: a packing's constants belong to its materials; fit "
                                "'NAME' (every sphere) or 'NAME:MATERIAL', not one sphere", key="free")
+        if "@" in text:
+            raise InvalidScene(f"free parameter {raw!r}: a packing's material constants are constants (tables of "
+                               "[T, value] pairs are for chain scenes), so they have no table entries to fit",
+                               key="free")
         if text.split(":")[0].split(".")[-1] == "p_y":
             raise InvalidScene(f"free parameter {raw!r}: p_y (the thornton-ning law's) does not enter the packing "
                                "model", key="free")
