@@ -10,12 +10,12 @@ Outline (docs/engine.md, "Packings"):
    the solved set no longer changes.
 2. Inner solve on a fixed candidate set: ``newton`` is Newton on the coupled
    per-sphere force and heat balance (analytic sparse Jacobian, backtracking
-   line search on the scaled residual); ``staggered`` minimises the elastic
-   energy at frozen temperatures (Newton on the energy with the stiffness
-   k_n n n^T - F/d (I - n n^T), falling back to its positive semi-definite
-   part where the full one gives no descent, and stepping along negative
-   curvature out of saddles), alternates with the heat balance at frozen
-   positions, then polishes with coupled Newton.
+   line search on the scaled residual); ``staggered`` (``relaxed_newton``)
+   minimises the elastic energy at frozen temperatures (trust-region
+   Newton-CG on the full stiffness k_n n n^T - F/d (I - n n^T), contacts
+   from a Verlet list), then takes coupled Newton steps, each followed by a
+   re-minimisation of the mechanics and accepted if the coupled residual
+   fell, and finishes with plain coupled Newton.
 3. Zero modes (periodic sides: rigid lateral translation; columns of an sc
    lattice with clearance sliding sideways; any frictionless mechanism) make
    the Jacobian singular. Every linear solve uses J - mu I with mu = 1e-9 of
@@ -50,13 +50,15 @@ STABILITY_MAX_DOF = 6_000
 #: (mean) contact forces, which in a disordered packing are below the scale F_s; quadratic convergence
 #: makes the extra digits cost about one iteration.
 TIGHTER = 1e-2
-#: Energy minimisation / heat balance alternations of ``staggered`` before the coupled polish.
-STAGGERED_SWEEPS = 15
+#: Skin of the minimisation's Verlet list, in search margins: a wider skin means fewer restarts (each loses the
+#: trust region) for a few more candidate pairs (N = 1,000: 3x gives 10 % fewer iterations, 6x 27 %).
+MINIMISE_SKIN = 3.0
+#: Mechanical minimisations end at this scaled force (2-norm); coupled Newton takes the rest.
+MINIMISED = 1e-9
+#: Coupled residual (scaled) below which the minimisations stop and plain coupled Newton finishes.
+POLISH = 1e-6
 #: Outer passes (search, solve, search again) before giving up on a stable contact set.
 MAX_OUTER = 12
-#: Scaled force residual below which energy minimisation takes the full stiffness (quadratic convergence);
-#: above it, the positive part k_n n n^T only, which gives descent without being drawn to saddles.
-NEAR_MINIMUM = 1e-3
 
 
 @dataclass
@@ -182,15 +184,6 @@ def _regularised_solve(J: sp.spmatrix, rhs: np.ndarray, sys: "_System | None" = 
     return linalg.solve(A, -rhs, symmetric=symmetric, split=split, dim=dim, cache=cache)
 
 
-def _damped(J: sp.spmatrix, damping: dict) -> sp.spmatrix:
-    """J - lam mean|diag J| I: the force Jacobian with a Levenberg-Marquardt shift (``minimise_energy``)."""
-    lam = damping["lam"]
-    if lam <= 0:
-        return J
-    d = float(np.abs(J.diagonal()).mean()) if J.shape[0] else 0.0
-    return J - lam * d * sp.identity(J.shape[0], format="csr")
-
-
 def _cap(sys: _System, dz: np.ndarray) -> float:
     """Largest step fraction that moves no centre by more than R/4 and no temperature by more than |dT|/2."""
     m = sys.model
@@ -254,99 +247,6 @@ def newton(sys: _System, tol: float, max_iter: int, accept: float | None = None)
                            reason="max_iter", iterations=max_iter, residual=norm)
 
 
-def minimise_energy(sys: _System, tol: float, max_iter: int, escape: bool = True,
-                    reach: float | None = None, damping: dict | None = None) -> tuple[np.ndarray, int, float, bool]:
-    """Positions minimising the elastic energy at frozen temperatures (``sys`` of mechanics unknowns);
-    returns (z, iterations, max |r|, moved).
-
-    Newton on the energy: the full stiffness where it gives a descent
-    direction, else its positive semi-definite part k_n n n^T; Armijo
-    backtracking on the energy (on the residual once the energy stops
-    resolving the decrease). With ``escape``, a converged saddle is left
-    along its most negative curvature direction, and minimisation resumes.
-
-    ``reach`` (m): the candidate contacts are only complete for spheres that
-    stay within ``reach`` of where the search was made, so no step moves a
-    coordinate further than that, and once one has moved past reach/2 this
-    returns early with ``moved`` True for the caller to search again.
-
-    ``damping`` {"lam": value}, kept by the caller across calls: a
-    Levenberg-Marquardt shift lam (relative to the mean stiffness diagonal)
-    added to the Hessian. Far from equilibrium (an affinely compressed random
-    packing) the Newton step is dominated by the softest modes (spheres held
-    by one or two contacts) and would be cut to a sliver by the step cap for
-    every sphere; the shift turns it towards scaled steepest descent there and
-    vanishes (lam / 4 per full step) as the minimum is approached.
-    """
-    z = np.zeros(sys.size)
-    damping = {"lam": 0.0} if damping is None else damping
-    g, ev = sys.residual(z, derivatives=True)  # scaled force = -gradient of the energy
-    it = 0
-    escapes = 0
-    while True:
-        norm = float(np.abs(g).max()) if len(g) else 0.0
-        if norm <= tol:
-            if not escape or escapes >= 5:
-                return z, it, norm, False
-            lam, v = stiffness_eigen(sys.model, ev, sys)
-            if lam is None or lam >= -1e-8:
-                return z, it, norm, False
-            # leave the saddle along v: the energy falls to second order either way
-            escapes += 1
-            E0 = ev.energy
-            best = None
-            for s in (1.0, -1.0):
-                for step in (1.0, 0.3, 0.1, 0.03):
-                    zt = z + s * step * v * (0.05 * float(sys.model.R_ref.min()) / sys.model.ell)
-                    gt, evt = sys.residual(zt, derivatives=True)
-                    if evt.energy < E0 and (best is None or evt.energy < best[2].energy):
-                        best = (zt, gt, evt)
-                        break
-            if best is None:
-                return z, it, norm, False
-            z, g, ev = best
-            continue
-        if it >= max_iter:
-            raise ConvergenceError(f"energy minimisation: no convergence in {max_iter} iterations "
-                                   f"(residual {norm:.3g})", reason="max_iter", iterations=it, residual=norm)
-        it += 1
-        # H = -J (the force Jacobian is minus the energy Hessian); descent direction p: H p = g
-        large = sys.size > linalg.DIRECT_MAX
-        try:
-            # Krylov needs a definite matrix: the positive part of the stiffness. Far from the minimum the
-            # full stiffness (negative geometric terms) draws Newton to saddles: the positive part there too
-            if large or norm > NEAR_MINIMUM:
-                raise linalg.SingularMatrix("large system")
-            p = -_regularised_solve(_damped(sys.jacobian(ev), damping), g, sys)
-            if not float(g @ p) > 0:
-                raise linalg.SingularMatrix("not a descent direction")
-        except linalg.SingularMatrix:
-            p = -_regularised_solve(_damped(sys.jacobian(ev, geometric=False), damping), g, sys, symmetric=True)
-        t = _cap(sys, p)
-        if reach is not None:
-            big = float(np.abs(p).max()) * sys.model.ell if len(p) else 0.0
-            if big * t > 0.5 * reach:
-                t = 0.5 * reach / big
-        E0, phi = ev.energy, float(g @ g)
-        slope = float(g @ p) * sys.model.F_s * sys.model.ell  # -dE/dt at t = 0 (J)
-        for _ in range(30):
-            g_new, ev_new = sys.residual(z + t * p)
-            dE = ev_new.energy - E0
-            resolved = abs(slope * t) > 1e3 * np.finfo(float).eps * max(abs(E0), 1e-300)
-            if (resolved and dE <= -1e-4 * t * slope) or (not resolved and float(g_new @ g_new) < phi):
-                break
-            t *= 0.5
-        else:
-            raise ConvergenceError(f"energy minimisation: the line search stalled (residual {norm:.3g})",
-                                   reason="line search", iterations=it, residual=norm)
-        # trust-region-like: a full step relaxes the damping, a cut one tightens it
-        damping["lam"] = damping["lam"] / 4 if t >= 1 else (damping["lam"] if t > 0.3 else 4 * damping["lam"] + 1e-3)
-        z = z + t * p
-        g, ev = sys.residual(z, derivatives=True)
-        if reach is not None and len(z) and float(np.abs(z).max()) * sys.model.ell > 0.5 * reach:
-            return z, it, float(np.abs(g).max()), True
-
-
 def stiffness_eigen(model: nw.Model, ev: nw.Evaluation, sys: _System):
     """(lowest eigenvalue of the scaled stiffness / its largest diagonal, eigenvector), or (None, None)
     when there are more unknowns than ``STABILITY_MAX_DOF``."""
@@ -378,49 +278,89 @@ def search_margin(model: nw.Model) -> float:
     return max(10 * model.ell, 0.01 * 2 * float(np.mean(model.R_ref)))
 
 
-def relax(model, cs, active, x, T, tol, max_iter, escape=True):
-    """Minimise the elastic energy at frozen T with the candidates re-searched on the fly; (x, cs, iterations).
+def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray, gtol: float,
+             max_iter: int) -> tuple[np.ndarray, int]:
+    """Centres (m) minimising the elastic energy at frozen temperatures T (K); returns (x, iterations).
 
-    A jammed random packing compressed affinely is far from equilibrium: its
-    spheres move by many overlap scales, past the skin of the first search.
-    On a frozen candidate set they would pass through neighbours they were
-    never told about (and the minimiser may then let the whole packing fall
-    apart: a false "loose"), so every time a sphere has moved half the skin
-    the search is repeated about the current state (a Verlet list).
+    The coordinates of the spheres where ``movable`` are the unknowns; the
+    energy (J, scaled by F_s ell) is minimised by a trust-region Newton-CG
+    (scipy's ``trust-ncg``, Steihaug's truncated CG on the full stiffness
+    k_n n n^T - F/d (I - n n^T)). Hertz's energy ~ max(gamma, 0)^(5/2) is C2
+    in the positions, so contacts open and close smoothly inside the
+    minimisation, and the trust region follows negative curvature out of
+    saddles instead of being drawn to them (as Newton on the force balance
+    is). Frictionless random packings have many soft and floppy modes: the
+    trust region bounds the step along them where a line search on a
+    Levenberg-Marquardt step would creep (hundreds of iterations).
+
+    Contacts come from a Verlet list: the KD-tree search with the margin
+    ``MINIMISE_SKIN`` search margins as skin. No step moves a sphere by more
+    than a quarter of the skin (the trust radius bounds the step's 2-norm),
+    and once one has moved a quarter skin from the search the minimisation
+    stops and restarts from a fresh search: each sphere then moves less than
+    half the skin between searches, so no pair can close unseen. ``gtol``: bound on the 2-norm of the scaled
+    force (the energy gradient, F_s units). Raises ConvergenceError.
     """
-    margin = search_margin(model)
-    total = 0
-    damping = {"lam": 0.0}
-    for _ in range(100 * max_iter):
-        mech = _System(model, cs, active, x, T, "mechanics")
-        # saddles are left along negative curvature once, on the first sweep; the final check reports
-        # descent on the energy converges linearly where contacts keep opening and closing: more steps
-        z, k, _, moved = minimise_energy(mech, tol=max(tol, 1e-9), max_iter=max(10 * max_iter - total, 1),
-                                         escape=escape and mech.size <= STABILITY_MAX_DOF, reach=margin,
-                                         damping=damping)
-        total += k
-        x, _ = mech.state(z)
-        if not moved:
-            return x, cs, total
-        cs = nw.search(model, x, T, margin, active)
+    from scipy.optimize import minimize
+
+    margin = MINIMISE_SKIN * search_margin(model)
+    energy_scale = model.F_s * model.ell
+    reach = 0.25 * margin / model.ell  # scaled
+    total, radius = 0, min(1.0, 0.5 * reach)
+    for _ in range(100 * max(max_iter, 1)):
+        cs = nw.search(model, x, T, margin, movable)
+        sys = _System(model, cs, movable, x, T, "mechanics")
+        if sys.size == 0:
+            return x, total
+        cache: dict = {}
+
+        def at(z):  # residual and Hessian shared by fun and hessp at one point
+            if cache.get("z") is None or not np.array_equal(cache["z"], z):
+                g, ev = sys.residual(z, derivatives=True)
+                cache.update(z=z.copy(), g=g, ev=ev, H=None)
+            return cache
+
+        def fun(z):
+            c = at(z)
+            return c["ev"].energy / energy_scale, -c["g"]
+
+        def hessp(z, v):
+            c = at(z)
+            if c["H"] is None:
+                c["H"] = -sys.jacobian(c["ev"])
+            return c["H"] @ v
+
+        moved = [False]
+        blocks = sys.pos[movable][:, list(model.axes)]  # each movable sphere's unknowns
+
+        def watch(intermediate_result):
+            if float(np.sqrt((intermediate_result.x[blocks] ** 2).sum(axis=1)).max()) > reach:
+                moved[0] = True
+                raise StopIteration
+
+        res = minimize(fun, np.zeros(sys.size), jac=True, hessp=hessp, method="trust-ncg", callback=watch,
+                       options={"gtol": gtol, "maxiter": max(10 * max_iter - total, 1),
+                                "initial_trust_radius": radius, "max_trust_radius": reach})
+        total += int(res.nit)
+        x, _ = sys.state(res.x)
+        if moved[0]:
+            continue
+        g = float(np.linalg.norm(at(res.x)["g"])) if sys.size else 0.0
+        # trust-ncg ends "failing to predict improvement" once energy differences reach rounding: the gradient,
+        # not the message, says whether the minimum is found
+        if res.success or g <= max(gtol, 1e-6):
+            return x, total
+        raise ConvergenceError(f"energy minimisation: {res.message} (scaled force {g:.3g})", reason="max_iter",
+                               iterations=total, residual=g)
     raise ConvergenceError("energy minimisation: the candidate contacts kept moving", reason="max_iter",
                            iterations=total)
 
 
-def heat_balance(sys: _System) -> np.ndarray:
-    """Temperatures (K) balancing the heat at frozen contacts: one linear solve (``sys`` of heat unknowns).
+def mechanical_temperatures(model: nw.Model, T: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """The temperatures (K) the mechanics sees: the solved spheres' own, t_cold for the unsolved ones
+    (the verifier's convention for spheres that have no temperature)."""
+    return np.where(active, T, model.t_cold)
 
-    At frozen positions and conductances G the heat balance is linear in T.
-    The radii's dependence on T is left to the next energy minimisation: the
-    full heat Newton would carry dG/dT = dG/dgamma 2 R alpha, which grows as
-    1/sqrt(gamma) at a barely closed contact, predicts a huge conductance
-    change, and opens the contact (a stalled line search).
-    """
-    r, ev = sys.residual(np.zeros(sys.size), derivatives=True)
-    for key in ("p_dG_dg", "p_dG_dR", "w_dG_dg", "w_dG_dR"):
-        ev.data[key] = np.zeros_like(ev.data[key])
-    dz = _regularised_solve(sys.jacobian(ev), -r, sys)
-    return sys.state(dz)[1]
 
 
 LOOSE = ("no closed load path: the packing is loose at this strain (with every sphere free and at its largest "
@@ -436,56 +376,88 @@ def prove_loose(model, x, tol, max_iter):
     load: "loose" is then a fact, not a guess from a failed solve.
     """
     T_big = np.where(model.alpha >= 0, max(model.t_cold, model.t_hot), min(model.t_cold, model.t_hot)).astype(float)
-    everyone = np.ones(model.n, bool)
-    cs = nw.search(model, x, T_big, search_margin(model), everyone)
-    x, cs, _ = relax(model, cs, everyone, x, T_big, tol, max_iter, escape=False)
+    x, _ = minimise(model, x, T_big, np.ones(model.n, bool), MINIMISED, max_iter)
     ev = nw.evaluate(model, nw.search(model, x, T_big, 0.0), x, T_big)
     hot = np.asarray(model.walls, dtype=object)[ev.cs.wall_kind] == "hot" if len(ev.cs.wall_i) else np.zeros(0, bool)
     return x, not float(ev.w_F[hot].sum()) > 0
 
 
+def _load_path(model, x, T, tol, max_iter, method, iterations) -> np.ndarray:
+    """The spheres joined to the walls at (x, T); ContactLost (said why) when there are none."""
+    ev = nw.evaluate(model, nw.search(model, x, T, 0.0), x, T)
+    keep = wall_connected(model, ev, grazing_overlap(model, tol))
+    if not keep.any():
+        _, loose = prove_loose(model, x, tol, max_iter)
+        if loose:
+            raise ContactLost(LOOSE, method=method, iterations=iterations)
+        raise ContactLost("no closed load path at the temperatures of the solve: minimising the elastic energy "
+                          "there lets every sphere go (at its largest radii the packing would carry load; it opens "
+                          "as it cools)", method=method, iterations=iterations)
+    return keep
+
+
+def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
+    """Coupled Newton with the mechanics re-minimised after every step; returns (x, T, active, iterations).
+
+    At frozen temperatures the mechanical equilibrium is a minimum of the
+    elastic energy (``minimise``), which finds a stable one from far away;
+    but the coupling through expansion is strong (alpha dT ~ 3e-3 R against
+    overlaps ~ 1e-2 R, and the heat crosses the few wall contacts of a
+    random packing, whose conductance the temperatures themselves change):
+    alternating minimisation and a heat solve oscillates. So this is Newton
+    on the heat balance with the positions eliminated by the minimisation:
+
+    1. minimise the energy at the current temperatures (every sphere movable,
+       so that rattlers are pushed out of contact rather than frozen into
+       their neighbours' way; unsolved ones at t_cold);
+    2. take the coupled Newton step (positions and temperatures of the solved
+       spheres, the full Jacobian: it carries the mechanics' response to T);
+    3. re-minimise from the stepped state and accept the step if the coupled
+       residual fell, else halve it;
+    4. below a coupled residual of ``POLISH`` plain coupled Newton finishes
+       (it converges quadratically there, and the minimum is stable).
+    """
+    everyone = np.ones(model.n, bool)
+    margin = search_margin(model)
+    x, its = minimise(model, x, mechanical_temperatures(model, T, active), everyone, MINIMISED, max_iter)
+    norm = math.inf
+    for _ in range(max_iter):
+        active = _load_path(model, x, mechanical_temperatures(model, T, active), tol, max_iter, method, its)
+        full = _System(model, nw.search(model, x, T, margin, active), active, x, T, "coupled")
+        r, ev = full.residual(np.zeros(full.size), derivatives=True)
+        norm = float(np.abs(r).max()) if len(r) else 0.0
+        if norm <= POLISH:
+            z, k, _ = newton(full, TIGHTER * tol, max_iter, accept=tol)
+            x, T = full.state(z)
+            return x, T, active, its + k
+        try:
+            dz = _regularised_solve(full.jacobian(ev), -r, full)
+        except linalg.SingularMatrix as exc:
+            raise ConvergenceError(f"{method}: singular Jacobian ({exc})", reason="singular", iterations=its,
+                                   residual=norm) from None
+        t = _cap(full, dz)
+        for _ in range(8):
+            xt, Tt = full.state(t * dz)
+            xt, k = minimise(model, xt, mechanical_temperatures(model, Tt, active), everyone, MINIMISED, max_iter)
+            its += k + 1
+            trial = _System(model, nw.search(model, xt, Tt, margin, active), active, xt, Tt, "coupled")
+            rt, _ = trial.residual(np.zeros(trial.size))
+            if len(rt) and float(np.abs(rt).max()) < norm:
+                break
+            t *= 0.5
+        else:
+            raise ConvergenceError(f"{method}: no step of the coupled Newton direction lowers the residual "
+                                   f"(at {norm:.3g})", reason="line search", iterations=its, residual=norm)
+        x, T = xt, Tt
+    raise ConvergenceError(f"{method}: no convergence in {max_iter} steps (residual {norm:.3g})", reason="max_iter",
+                           iterations=its, residual=norm)
+
+
 def _inner(model, cs, active, x, T, method, tol, max_iter, notes):
     """One solve on the candidate contacts ``cs``; returns (x, T, active, cs, iterations)."""
-    gmin = grazing_overlap(model, tol)
     if method == "staggered":
-        omega, last = 1.0, math.inf
-        iters, hand_over = 0, 1e-4  # coupled residual at which Newton takes over (tightened if it fails)
-        for sweep in range(STAGGERED_SWEEPS):
-            x, cs, k = relax(model, cs, active, x, T, tol, max_iter, escape=sweep == 0)
-            # spheres the minimisation let go of are rattlers now: leave them out of the heat balance
-            keep = wall_connected(model, nw.evaluate(model, cs, x, T), gmin) & active
-            if not keep.any():
-                x_free, loose = prove_loose(model, x, tol, max_iter)
-                if loose:
-                    raise ContactLost(LOOSE, method=method, iterations=iters + k)
-                raise ContactLost("no closed load path at the temperatures of the heat balance: minimising the "
-                                  "elastic energy there lets every sphere go (at its largest radii the packing would "
-                                  "carry load; it opens as it cools)", method=method, iterations=iters + k)
-            if not np.array_equal(keep, active):
-                active, cs = keep, cs.restrict(keep)
-            heat = _System(model, cs, active, x, T, "heat")
-            T_heat, k2 = heat_balance(heat), 1
-            # a contact opening and closing between sweeps (heating a sphere that barely touches a wall pushes
-            # it off, cooling lets it back) makes the alternation cycle: under-relax the heat update then
-            T = np.where(active, T + omega * (T_heat - T), T_heat)
-            iters += k + k2
-            full = _System(model, cs, active, x, T, "coupled")
-            r, _ = full.residual(np.zeros(full.size))
-            now = float(np.abs(r).max()) if len(r) else 0.0
-            if now > 0.5 * last:
-                omega = max(omega / 2, 1 / 16)
-            last = now
-            if now > hand_over and sweep < STAGGERED_SWEEPS - 1:
-                continue
-            try:
-                z, k, _ = newton(full, TIGHTER * tol, max_iter, accept=tol)
-            except ConvergenceError:
-                if sweep == STAGGERED_SWEEPS - 1:
-                    raise
-                hand_over *= 1e-2
-                continue
-            x, T = full.state(z)
-            return x, T, active, cs, iters + k
+        x, T, active, k = relaxed_newton(model, active, x, T, tol, max_iter, method)
+        return x, T, active, nw.search(model, x, T, search_margin(model), active), k
     sys = _System(model, cs, active, x, T, "coupled")
     z, k, _ = newton(sys, TIGHTER * tol, max_iter, accept=tol)
     x, T = sys.state(z)
