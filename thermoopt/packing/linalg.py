@@ -40,6 +40,11 @@ DIRECT_MAX = 600
 KRYLOV_RTOL = 1e-7
 #: Krylov iterations beyond which the reused preconditioner is rebuilt for the next Newton step.
 REBUILD_AFTER = 25
+#: GMRES restart cycles (of 60) before the exact solve takes over. Where multigrid suits the matrix GMRES
+#: converges in about 20 iterations; where it does not (the coupled Newton systems of a random packing,
+#: whose stiffness has many soft modes) more cycles only delay the LU (1,000 spheres: 10 s of failing
+#: GMRES with 8 cycles and a second, rebuilt preconditioner, against 1 s of LU).
+GMRES_CYCLES = 3
 
 
 class SingularMatrix(ArithmeticError):
@@ -109,19 +114,22 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
     cache = {} if cache is None else cache
     scale = float(np.abs(b).max()) or 1.0
     for fresh in (False, True):
-        if fresh or cache.get("M") is None or cache.get("shape") != A.shape:
+        rebuilt = fresh or cache.get("M") is None or cache.get("shape") != A.shape
+        if rebuilt:
             cache["M"], cache["shape"] = _preconditioner(A, split, dim), A.shape
         count = [0]
         tick = lambda *_: count.__setitem__(0, count[0] + 1)
         if symmetric:
             x, info = spla.cg(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, maxiter=500, callback=tick)
         else:
-            x, info = spla.gmres(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, restart=60, maxiter=8,
+            x, info = spla.gmres(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, restart=60, maxiter=GMRES_CYCLES,
                                  callback=tick, callback_type="pr_norm")
         if info == 0 and np.all(np.isfinite(x)):
             if count[0] > REBUILD_AFTER:  # the matrix has drifted from the preconditioner's: rebuild next time
                 cache["M"] = None
             return x * scale
+        if rebuilt:  # a fresh preconditioner has failed already: another would too
+            break
     return factorize(A).solve(b)  # the iteration stalled even with a fresh preconditioner: the exact solve
 
 

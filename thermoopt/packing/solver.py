@@ -53,6 +53,8 @@ TIGHTER = 1e-2
 #: Skin of the minimisation's Verlet list, in search margins: a wider skin means fewer restarts (each loses the
 #: trust region) for a few more candidate pairs (N = 1,000: 3x gives 10 % fewer iterations, 6x 27 %).
 MINIMISE_SKIN = 3.0
+#: scipy.optimize.minimize method of the energy minimisation (a trust-region Newton with Hessian products).
+MINIMISER = "trust-krylov"
 #: Mechanical minimisations end at this scaled force (2-norm); coupled Newton takes the rest.
 MINIMISED = 1e-9
 #: Coupled residual (scaled) below which the minimisations stop and plain coupled Newton finishes.
@@ -203,6 +205,16 @@ def _cap(sys: _System, dz: np.ndarray) -> float:
     return frac
 
 
+def _newton_step(sys: _System, ev: nw.Evaluation, r: np.ndarray, method: str, iterations: int,
+                 norm: float) -> np.ndarray:
+    """The (regularised) Newton step dz of the scaled residual r at ``ev``; ConvergenceError if singular."""
+    try:
+        return _regularised_solve(sys.jacobian(ev), -r, sys)
+    except linalg.SingularMatrix as exc:
+        raise ConvergenceError(f"{method}: singular Jacobian ({exc})", reason="singular", iterations=iterations,
+                               residual=norm) from None
+
+
 def newton(sys: _System, tol: float, max_iter: int, accept: float | None = None) -> tuple[np.ndarray, int, float]:
     """Newton with backtracking on the scaled residual; returns (z, iterations, max |r|).
 
@@ -216,11 +228,7 @@ def newton(sys: _System, tol: float, max_iter: int, accept: float | None = None)
     for it in range(1, max_iter + 1):
         if norm <= tol:
             return z, it - 1, norm
-        try:
-            dz = _regularised_solve(sys.jacobian(ev), -r, sys)
-        except linalg.SingularMatrix as exc:
-            raise ConvergenceError(f"newton: singular Jacobian ({exc})", reason="singular", iterations=it,
-                                   residual=norm) from None
+        dz = _newton_step(sys, ev, r, "newton", it, norm)
         t = _cap(sys, dz)
         phi = float(r @ r)
         for _ in range(30):
@@ -283,9 +291,11 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
     """Centres (m) minimising the elastic energy at frozen temperatures T (K); returns (x, iterations).
 
     The coordinates of the spheres where ``movable`` are the unknowns; the
-    energy (J, scaled by F_s ell) is minimised by a trust-region Newton-CG
-    (scipy's ``trust-ncg``, Steihaug's truncated CG on the full stiffness
-    k_n n n^T - F/d (I - n n^T)). Hertz's energy ~ max(gamma, 0)^(5/2) is C2
+    energy (J, scaled by F_s ell) is minimised by a trust-region Newton
+    (scipy's ``trust-krylov``: the Lanczos subproblem solver of Gould et
+    al., GLTR, on products with the full stiffness k_n n n^T - F/d
+    (I - n n^T); 1,000 spheres: 295 iterations where Steihaug's truncated CG,
+    ``trust-ncg``, takes 404, to the same minimum). Hertz's energy ~ max(gamma, 0)^(5/2) is C2
     in the positions, so contacts open and close smoothly inside the
     minimisation, and the trust region follows negative curvature out of
     saddles instead of being drawn to them (as Newton on the force balance
@@ -293,13 +303,14 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
     trust region bounds the step along them where a line search on a
     Levenberg-Marquardt step would creep (hundreds of iterations).
 
-    Contacts come from a Verlet list: the KD-tree search with the margin
-    ``MINIMISE_SKIN`` search margins as skin. No step moves a sphere by more
-    than a quarter of the skin (the trust radius bounds the step's 2-norm),
-    and once one has moved a quarter skin from the search the minimisation
-    stops and restarts from a fresh search: each sphere then moves less than
-    half the skin between searches, so no pair can close unseen. ``gtol``: bound on the 2-norm of the scaled
-    force (the energy gradient, F_s units). Raises ConvergenceError.
+    Contacts come from a Verlet list: the KD-tree search with
+    ``MINIMISE_SKIN`` search margins as skin. Once a sphere has moved a
+    quarter of the skin from the search, the minimisation restarts from a
+    fresh search; a step that moved one by more than half the skin is rolled
+    back first (with a smaller trust region). Every state it keeps therefore
+    has each sphere within half the skin of the search, so no pair can have
+    closed unseen. ``gtol``: bound on the 2-norm of the scaled force (the
+    energy gradient, F_s units). Raises ConvergenceError.
     """
     from scipy.optimize import minimize
 
@@ -321,6 +332,8 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
             return cache
 
         def fun(z):
+            if not np.all(np.isfinite(z)):  # a failed subproblem solve: reject the trial, shrink the region
+                return math.inf, np.zeros_like(z)
             c = at(z)
             return c["ev"].energy / energy_scale, -c["g"]
 
@@ -330,20 +343,37 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
                 c["H"] = -sys.jacobian(c["ev"])
             return c["H"] @ v
 
-        moved = [False]
         blocks = sys.pos[movable][:, list(model.axes)]  # each movable sphere's unknowns
+        # the trust region bounds the whole step's 2-norm; bounding it by one sphere's reach would make the
+        # steps of N spheres moving together sqrt(N) times too short (10,000 spheres: no progress). So it
+        # may move every sphere by a reach at once, and safety is checked sphere by sphere instead: a step
+        # that moved one beyond half the skin is rolled back and the region shrunk
+        widest = reach * math.sqrt(max(len(blocks), 1))
+        stop = {"why": None, "safe": np.zeros(sys.size)}
 
         def watch(intermediate_result):
-            if float(np.sqrt((intermediate_result.x[blocks] ** 2).sum(axis=1)).max()) > reach:
-                moved[0] = True
+            z = intermediate_result.x
+            far = float(np.sqrt((z[blocks] ** 2).sum(axis=1)).max())
+            if far > 2 * reach:
+                stop["why"] = "unsafe"
+                raise StopIteration
+            stop["safe"] = z.copy()
+            if far > reach:
+                stop["why"] = "moved"
                 raise StopIteration
 
-        res = minimize(fun, np.zeros(sys.size), jac=True, hessp=hessp, method="trust-ncg", callback=watch,
+        res = minimize(fun, np.zeros(sys.size), jac=True, hessp=hessp, method=MINIMISER, callback=watch,
                        options={"gtol": gtol, "maxiter": max(10 * max_iter - total, 1),
-                                "initial_trust_radius": radius, "max_trust_radius": reach})
+                                "initial_trust_radius": min(radius, 0.5 * widest), "max_trust_radius": widest})
         total += int(res.nit)
-        x, _ = sys.state(res.x)
-        if moved[0]:
+        if stop["why"] == "unsafe":
+            z = stop["safe"]
+            radius = 0.25 * float(np.linalg.norm(res.x - z))
+        else:
+            z = res.x
+            radius = max(float(np.linalg.norm(z)), 1e-3 * reach)
+        x, _ = sys.state(z)
+        if stop["why"] is not None:
             continue
         g = float(np.linalg.norm(at(res.x)["g"])) if sys.size else 0.0
         # trust-ncg ends "failing to predict improvement" once energy differences reach rounding: the gradient,
@@ -396,6 +426,31 @@ def _load_path(model, x, T, tol, max_iter, method, iterations) -> np.ndarray:
     return keep
 
 
+def leave_saddle(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarray) -> np.ndarray | None:
+    """Centres (m) a step downhill from x along the most negative curvature of the stiffness at frozen T
+    (K), or None when x is stable (or too large to check: ``STABILITY_MAX_DOF``)."""
+    cs = nw.search(model, x, T, search_margin(model), active)
+    sys = _System(model, cs, active, x, T, "mechanics")
+    ev = nw.evaluate(model, cs, x, T, derivatives=True)
+    lam, v = stiffness_eigen(model, ev, sys)
+    if lam is None or lam >= UNSTABLE:
+        return None
+    # the energy falls to second order either way along v: take the lower of the two sides
+    best = None
+    for sign in (1.0, -1.0):
+        for step in (1.0, 0.3, 0.1, 0.03):
+            zt = sign * step * v * (0.05 * float(model.R_ref.min()) / model.ell)
+            energy = sys.residual(zt)[1].energy
+            if energy < ev.energy and (best is None or energy < best[0]):
+                best = (energy, zt)
+                break
+    return None if best is None else sys.state(best[1])[0]
+
+
+#: Saddles left by ``relaxed_newton`` before its answer goes to the stability check as it is.
+MAX_ESCAPES = 3
+
+
 def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
     """Coupled Newton with the mechanics re-minimised after every step; returns (x, T, active, iterations).
 
@@ -420,7 +475,7 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
     everyone = np.ones(model.n, bool)
     margin = search_margin(model)
     x, its = minimise(model, x, mechanical_temperatures(model, T, active), everyone, MINIMISED, max_iter)
-    norm = math.inf
+    norm, escapes = math.inf, 0
     for _ in range(max_iter):
         active = _load_path(model, x, mechanical_temperatures(model, T, active), tol, max_iter, method, its)
         full = _System(model, nw.search(model, x, T, margin, active), active, x, T, "coupled")
@@ -429,12 +484,17 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
         if norm <= POLISH:
             z, k, _ = newton(full, TIGHTER * tol, max_iter, accept=tol)
             x, T = full.state(z)
-            return x, T, active, its + k
-        try:
-            dz = _regularised_solve(full.jacobian(ev), -r, full)
-        except linalg.SingularMatrix as exc:
-            raise ConvergenceError(f"{method}: singular Jacobian ({exc})", reason="singular", iterations=its,
-                                   residual=norm) from None
+            its += k
+            left = escapes < MAX_ESCAPES and leave_saddle(model, x, mechanical_temperatures(model, T, active), active)
+            if left is None or left is False:  # stable (or out of escapes: the stability check reports it)
+                return x, T, active, its
+            # Newton landed on a saddle of the energy (a minimisation stops at any point of zero force): leave
+            # it downhill along its negative curvature, minimise, and take up the coupled steps again
+            escapes += 1
+            x, k = minimise(model, left, mechanical_temperatures(model, T, active), everyone, MINIMISED, max_iter)
+            its += k
+            continue
+        dz = _newton_step(full, ev, r, method, its, norm)
         t = _cap(full, dz)
         for _ in range(8):
             xt, Tt = full.state(t * dz)
@@ -488,7 +548,10 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
         cs = nw.search(model, x, T, margin, active)
         x, T, active, cs, k = _inner(model, cs, active, x, T, method, tol, max_iter, notes)
         iterations += k
-        ev = nw.evaluate(model, nw.search(model, x, T, 0.0), x, T)
+        # unsolved spheres at t_cold, as the verifier sees them: judged at another temperature, a sphere dropped
+        # for grazing contacts would grow back into them and be solved again, pass after pass
+        Tv = mechanical_temperatures(model, T, active)
+        ev = nw.evaluate(model, nw.search(model, x, Tv, 0.0), x, Tv)
         new_active = wall_connected(model, ev, gmin)
         missing = closed_keys(model, ev, active) - cs.keys(model)
         if not missing and np.array_equal(new_active, active):
@@ -613,8 +676,9 @@ def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
     if method == "auto":
         # a lattice starts at (or next to) its equilibrium, where coupled Newton converges in a few steps;
         # a random packing compressed affinely is far from it (spheres move by many overlap scales and
-        # the stiffness is indefinite there), where Newton wanders: minimise the energy first
-        order = ["newton", "staggered"] if scene.spec.get("lattice") else ["staggered", "newton"]
+        # the stiffness is indefinite there), where Newton wanders: minimise the energy first, and only
+        # that (coupled Newton from the affine start of 1,000 random spheres: 25 steps of 15 s, no answer)
+        order = ["newton", "staggered"] if scene.spec.get("lattice") else ["staggered"]
     else:
         order = [method]
     x, T = start_state(model) if guess is None else guess
