@@ -1,4 +1,4 @@
-"""``python -m benchmarks.bench_packing [--quick] [--repeat K]``: packing solver timings, printed as a table.
+"""``python -m benchmarks.bench_packing [--quick] [--huge] [--packings DIR] ...``: packing solver timings as a table.
 
 The issue's case: a 3-D packing of SS304 spheres (R = 1 mm), eps = 0.005,
 dT = 200 K (300 -> 500 K, h = 1e6 W/m^2K at both walls), periodic sides. Two
@@ -9,20 +9,27 @@ row is the median wall time of ``thermoopt.solve`` over ``--repeat`` runs
 (a fresh scene each run; the verification and stability check included),
 with its method, iterations, residual and rattlers. Random rows: a jammed
 packing from ``thermoopt.packing.random.random_packing`` (spheropack's
-Lubachevsky-Stillinger, radii spread 10 %, seed 1), generated once per run
-(not timed), solved ``--repeat`` times.
+Lubachevsky-Stillinger, radii spread 10 %, seed 1), generated once (not
+timed; ``--packings DIR`` keeps the CSVs there and reuses them, since
+spheropack takes about 15 s for 1,000 spheres and 4 minutes for 10,000),
+solved ``--repeat`` times: N = 1,000 and 10,000, and 100,000 with
+``--huge`` (once, whatever ``--repeat`` says). The last column is the peak
+resident memory of the process after the row (``resource.getrusage``).
 """
 from __future__ import annotations
 
 import argparse
+import os
+import resource
 import statistics
 import time
 
 import thermoopt
 
-TARGETS = {1_000: 1.0, 10_000: 10.0}
+TARGETS = {1_000: 1.0, 10_000: 10.0, 100_000: 300.0}
 SIZES = {1_000: [6, 6, 7], 10_000: [14, 14, 13]}  # 1,008 and 10,192 spheres
-RANDOM_SIZES = (200, 1_000)
+RANDOM_SIZES = (1_000, 10_000)
+HUGE = 100_000
 LOAD = {"strain": 0.005, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e6}
 
 
@@ -46,19 +53,39 @@ def run(sizes: dict, repeat: int) -> list[list]:
             med = statistics.median(times)
             goal = TARGETS.get(target_n)
             rows.append([s.n, label, r.method, r.iterations, f"{r.residual:.1e}", len(r.rattlers),
-                         f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no"])
+                         f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no",
+                         f"{peak_mb():.0f}"])
     return rows
 
 
-def run_random(sizes, repeat: int) -> list[list]:
-    from thermoopt.packing.random import random_packing
+def random_case(n: int, keep: str | None):
+    """The benchmark's random packing of n spheres (generated, or read from ``keep`` where it was kept)."""
+    from thermoopt.packing.files import read
+    from thermoopt.packing.random import random_packing, write_csv
+
+    path = os.path.join(keep, f"random_ls_{n}_seed1.csv") if keep else None
+    if path and os.path.exists(path):
+        return read(path)
+    p = random_packing(n, 1e-3, spread=0.1, seed=1, method="ls")
+    if path:
+        os.makedirs(keep, exist_ok=True)
+        write_csv(p, path)
+    return p
+
+
+def peak_mb() -> float:
+    """Peak resident memory of this process so far (MB; Linux reports ru_maxrss in kB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def run_random(sizes, repeat: int, keep: str | None = None) -> list[list]:
     from thermoopt.packing.scene import PackingScene
 
     rows = []
     for n in sizes:
-        p = random_packing(n, 1e-3, spread=0.1, seed=1, method="ls")
+        p = random_case(n, keep)
         times, r = [], None
-        for _ in range(repeat):
+        for _ in range(1 if n >= HUGE else repeat):
             s = PackingScene.from_packing(p, LOAD)
             t = time.perf_counter()
             r = thermoopt.solve(s)
@@ -66,7 +93,8 @@ def run_random(sizes, repeat: int) -> list[list]:
         med = statistics.median(times)
         goal = TARGETS.get(n)
         rows.append([s.n, "random (LS, radii +-10 %)", r.method, r.iterations, f"{r.residual:.1e}", len(r.rattlers),
-                     f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no"])
+                     f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no",
+                     f"{peak_mb():.0f}"])
     return rows
 
 
@@ -74,13 +102,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 1,000 only")
     ap.add_argument("--no-random", action="store_true", help="lattices only (random packings need spheropack)")
+    ap.add_argument("--no-lattices", action="store_true", help="random packings only")
+    ap.add_argument("--huge", action="store_true", help="also a random packing of 100,000 spheres (solved once)")
+    ap.add_argument("--packings", metavar="DIR", help="keep the generated random packings here and reuse them")
     ap.add_argument("--repeat", type=int, default=3, help="runs per row (median reported)")
     args = ap.parse_args(argv)
     sizes = {1_000: SIZES[1_000]} if args.quick else SIZES
-    rows = run(sizes, args.repeat)
+    rows = [] if args.no_lattices else run(sizes, args.repeat)
     if not args.no_random:
-        rows += run_random(RANDOM_SIZES[:1] if args.quick else RANDOM_SIZES, args.repeat)
-    head = ["N", "packing", "method", "iterations", "residual", "rattlers", "median s", "target s", "met"]
+        random_sizes = RANDOM_SIZES[:1] if args.quick else RANDOM_SIZES + ((HUGE,) if args.huge else ())
+        rows += run_random(random_sizes, args.repeat, args.packings)
+    head = ["N", "packing", "method", "iterations", "residual", "rattlers", "median s", "target s", "met",
+            "peak MB"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for row in rows:
