@@ -53,6 +53,11 @@ TIGHTER = 1e-2
 #: Skin of the minimisation's Verlet list, in search margins: a wider skin means fewer restarts (each loses the
 #: trust region) for a few more candidate pairs (N = 1,000: 3x gives 10 % fewer iterations, 6x 27 %).
 MINIMISE_SKIN = 3.0
+#: Iterations of one energy minimisation, per max_iter (Newton's limit): a random packing's first one takes
+#: about 300 at N = 1,000 and more than 1,000 at N = 10,000.
+MINIMISE_BUDGET = 50
+#: Scaled force (2-norm) at which a minimisation that stalls on rounding still counts as at the minimum.
+STALLED = 1e-4
 #: scipy.optimize.minimize method of the energy minimisation (a trust-region Newton with Hessian products).
 MINIMISER = "trust-krylov"
 #: Mechanical minimisations end at this scaled force (2-norm); coupled Newton takes the rest.
@@ -363,7 +368,7 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
                 raise StopIteration
 
         res = minimize(fun, np.zeros(sys.size), jac=True, hessp=hessp, method=MINIMISER, callback=watch,
-                       options={"gtol": gtol, "maxiter": max(10 * max_iter - total, 1),
+                       options={"gtol": gtol, "maxiter": max(MINIMISE_BUDGET * max_iter - total, 1),
                                 "initial_trust_radius": min(radius, 0.5 * widest), "max_trust_radius": widest})
         total += int(res.nit)
         if stop["why"] == "unsafe":
@@ -376,9 +381,10 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
         if stop["why"] is not None:
             continue
         g = float(np.linalg.norm(at(res.x)["g"])) if sys.size else 0.0
-        # trust-ncg ends "failing to predict improvement" once energy differences reach rounding: the gradient,
-        # not the message, says whether the minimum is found
-        if res.success or g <= max(gtol, 1e-6):
+        # the trust region ends "failing to predict improvement" once energy differences reach rounding (a
+        # nearly open packing: tiny energies against F_s ell): the gradient, not the message, says whether it is
+        # at a minimum, to the accuracy the coupled Newton that follows needs
+        if res.success or g <= max(gtol, STALLED):
             return x, total
         raise ConvergenceError(f"energy minimisation: {res.message} (scaled force {g:.3g})", reason="max_iter",
                                iterations=total, residual=g)
@@ -496,9 +502,11 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
             continue
         dz = _newton_step(full, ev, r, method, its, norm)
         t = _cap(full, dz)
+        whole = None
         for _ in range(8):
             xt, Tt = full.state(t * dz)
             xt, k = minimise(model, xt, mechanical_temperatures(model, Tt, active), everyone, MINIMISED, max_iter)
+            whole = whole or (xt, Tt)
             its += k + 1
             trial = _System(model, nw.search(model, xt, Tt, margin, active), active, xt, Tt, "coupled")
             rt, _ = trial.residual(np.zeros(trial.size))
@@ -506,6 +514,9 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
                 break
             t *= 0.5
         else:
+            # a step towards temperatures at which the packing lets go (cooling it below its strain) cannot
+            # lower the residual: that is a lost load path, and _load_path says so (ContactLost)
+            _load_path(model, whole[0], mechanical_temperatures(model, whole[1], active), tol, max_iter, method, its)
             raise ConvergenceError(f"{method}: no step of the coupled Newton direction lowers the residual "
                                    f"(at {norm:.3g})", reason="line search", iterations=its, residual=norm)
         x, T = xt, Tt
