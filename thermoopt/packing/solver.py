@@ -350,7 +350,7 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
 
         blocks = sys.pos[movable][:, list(model.axes)]  # each movable sphere's unknowns
         # the trust region bounds the whole step's 2-norm; bounding it by one sphere's reach would make the
-        # steps of N spheres moving together sqrt(N) times too short (10,000 spheres: no progress). So it
+        # steps of N spheres moving together sqrt(N) times too short (100 times at N = 10,000). So it
         # may move every sphere by a reach at once, and safety is checked sphere by sphere instead: a step
         # that moved one beyond half the skin is rolled back and the region shrunk
         widest = reach * math.sqrt(max(len(blocks), 1))
