@@ -1,4 +1,4 @@
-"""``python -m benchmarks.bench_packing [--quick] [--repeat K]``: packing solver timings, printed as a table.
+"""``python -m benchmarks.bench_packing [--quick] [--huge] ...``: packing solver timings as a table.
 
 The issue's case: a 3-D packing of SS304 spheres (R = 1 mm), eps = 0.005,
 dT = 200 K (300 -> 500 K, h = 1e6 W/m^2K at both walls), periodic sides. Two
@@ -12,19 +12,23 @@ packing from ``thermoopt.packing.random.random_packing`` (spheropack's
 Lubachevsky-Stillinger, radii spread 10 %, seed 1), generated once and cached
 by ``benchmarks.packings.random_packing_cached`` (not timed), solved
 ``--repeat`` times; ``--random-sizes`` picks the sizes (the cache holds 1e3 and
-1e4 after ``python -m benchmarks.packings``).
+1e4 after ``python -m benchmarks.packings``), and ``--huge`` adds 100,000
+(solved once, whatever ``--repeat`` says). The last column is the peak
+resident memory of the process after the row (``resource.getrusage``).
 """
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
 import time
 
 import thermoopt
 
-TARGETS = {1_000: 1.0, 10_000: 10.0}
+TARGETS = {1_000: 1.0, 10_000: 10.0, 100_000: 300.0}
 SIZES = {1_000: [6, 6, 7], 10_000: [14, 14, 13]}  # 1,008 and 10,192 spheres
-RANDOM_SIZES = (200, 1_000)
+RANDOM_SIZES = (1_000, 10_000)
+HUGE = 100_000
 LOAD = {"strain": 0.005, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e6}
 
 
@@ -48,8 +52,14 @@ def run(sizes: dict, repeat: int) -> list[list]:
             med = statistics.median(times)
             goal = TARGETS.get(target_n)
             rows.append([s.n, label, r.method, r.iterations, f"{r.residual:.1e}", len(r.rattlers),
-                         f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no"])
+                         f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no",
+                         f"{peak_mb():.0f}"])
     return rows
+
+
+def peak_mb() -> float:
+    """Peak resident memory of this process so far (MB; Linux reports ru_maxrss in kB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def run_random(sizes, repeat: int) -> list[list]:
@@ -61,7 +71,7 @@ def run_random(sizes, repeat: int) -> list[list]:
     for n in sizes:
         p, _ = random_packing_cached(n)
         times, r = [], None
-        for _ in range(repeat):
+        for _ in range(1 if n >= HUGE else repeat):
             s = PackingScene.from_packing(p, LOAD)
             t = time.perf_counter()
             r = thermoopt.solve(s)
@@ -69,7 +79,8 @@ def run_random(sizes, repeat: int) -> list[list]:
         med = statistics.median(times)
         goal = TARGETS.get(n)
         rows.append([s.n, "random (LS, radii +-10 %)", r.method, r.iterations, f"{r.residual:.1e}", len(r.rattlers),
-                     f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no"])
+                     f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no",
+                     f"{peak_mb():.0f}"])
     return rows
 
 
@@ -77,15 +88,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 1,000 only")
     ap.add_argument("--no-random", action="store_true", help="lattices only (random packings need spheropack)")
+    ap.add_argument("--no-lattices", action="store_true", help="random packings only")
+    ap.add_argument("--huge", action="store_true", help="also a random packing of 100,000 spheres (solved once)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per row (median reported)")
     ap.add_argument("--random-sizes", type=int, nargs="+", default=list(RANDOM_SIZES),
                     help=f"random packing sizes (default {' '.join(map(str, RANDOM_SIZES))}; --quick: the first)")
     args = ap.parse_args(argv)
     sizes = {1_000: SIZES[1_000]} if args.quick else SIZES
-    rows = run(sizes, args.repeat)
+    rows = [] if args.no_lattices else run(sizes, args.repeat)
     if not args.no_random:
-        rows += run_random(args.random_sizes[:1] if args.quick else args.random_sizes, args.repeat)
-    head = ["N", "packing", "method", "iterations", "residual", "rattlers", "median s", "target s", "met"]
+        random_sizes = args.random_sizes[:1] if args.quick else args.random_sizes + ([HUGE] if args.huge else [])
+        rows += run_random(random_sizes, args.repeat)
+    head = ["N", "packing", "method", "iterations", "residual", "rattlers", "median s", "target s", "met",
+            "peak MB"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for row in rows:
