@@ -86,15 +86,7 @@ PACKINGS = {
 GRID = [(0.0005, 150.0), (0.01, 150.0), (0.002, 300.0), (0.002, 700.0)]
 
 
-#: The random packing's known failures, all in the inner solve (thermoopt/packing/solver.py: newton,
-#: relax, staggered, being rewritten apart): at strain 0.01 cooled to 150 K a floating pair 4-13 is left
-#: overlapping by 1.9e-6 m (the contact set fails verification), at strain 0.002 and dT = 0 the force
-#: residual stalls at 1.5e-9 > tol 1e-10. Strict: when the rewrite fixes them this test says so.
-RANDOM_FAILS = pytest.mark.xfail(strict=True, raises=NoEquilibrium,
-                                 reason="random packing: inner-solve failures (contact set, residual floor)")
-
-
-@pytest.mark.parametrize("name", [n if n != "random" else pytest.param(n, marks=RANDOM_FAILS) for n in PACKINGS])
+@pytest.mark.parametrize("name", list(PACKINGS))
 def test_every_packing_over_strain_and_dT_solves_or_gives_a_correct_contact_lost(name):
     lost = 0
     # the random packing's cooled opening costs 40 s of continuation: its grid starts at the larger strain
@@ -173,7 +165,7 @@ def test_frictionless_sc_bcc_and_square_lattices_are_saddles_with_no_stable_load
     # minimising the energy at frozen T from the saddle pushed sideways by 1e-5 R: the lattice collapses
     # (layers slide into the hollows of the next), and the wall force all but vanishes
     from thermoopt.packing import network as nw
-    from thermoopt.packing.solver import build_model, hot_wall_force, relax, search_margin, Answer
+    from thermoopt.packing.solver import build_model, hot_wall_force, minimise, Answer
 
     x, T = r.state
     push = np.random.default_rng(0).standard_normal(x.shape) * np.array([1.0, 0.0 if lattice == "square" else 1.0,
@@ -181,7 +173,7 @@ def test_frictionless_sc_bcc_and_square_lattices_are_saddles_with_no_stable_load
     model = build_model(scene)
     everyone = np.ones(scene.n, bool)
     x1 = x + 1e-8 * push
-    x2, _, _ = relax(model, nw.search(model, x1, T, search_margin(model), everyone), everyone, x1, T, 1e-10, 100)
+    x2, _ = minimise(model, x1, T, everyone, 1e-10, 100)
     before = hot_wall_force(model, Answer(x=x, T=T, active=everyone, iterations=0, method=""))
     after = hot_wall_force(model, Answer(x=x2, T=T, active=everyone, iterations=0, method=""))
     assert before == pytest.approx(r.force) and after < 1e-3 * before

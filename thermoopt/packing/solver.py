@@ -56,6 +56,12 @@ MINIMISE_SKIN = 3.0
 #: Iterations of one energy minimisation, per max_iter (Newton's limit): a random packing's first one takes
 #: about 300 at N = 1,000 and more than 1,000 at N = 10,000.
 MINIMISE_BUDGET = 50
+#: ... and at most this many per sphere, plus MINIMISE_BASE: a packing letting go (cooled below its strain)
+#: has an energy whose curvature vanishes with the overlaps (Hertz: ~ gamma^(1/2)), and the trust region then
+#: creeps to the budget; a 32-sphere lattice spent 4,000 iterations per minimisation there (2 minutes before
+#: the continuation could say ContactLost), where a solvable state needs far fewer than this.
+MINIMISE_PER_SPHERE = 2
+MINIMISE_BASE = 300
 #: Scaled force (2-norm) at which a minimisation that stalls on rounding still counts as at the minimum.
 STALLED = 1e-4
 #: scipy.optimize.minimize method of the energy minimisation (a trust-region Newton with Hessian products).
@@ -322,6 +328,7 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
     energy_scale = model.F_s * model.ell
     reach = 0.25 * margin / model.ell  # scaled
     total, radius = 0, min(1.0, 0.5 * reach)
+    budget = min(MINIMISE_BUDGET * max_iter, MINIMISE_PER_SPHERE * model.n + MINIMISE_BASE)
     for _ in range(100 * max(max_iter, 1)):
         cs = nw.search(model, x, T, margin, movable)
         sys = _System(model, cs, movable, x, T, "mechanics")
@@ -366,9 +373,12 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
                 stop["why"] = "moved"
                 raise StopIteration
 
-        res = minimize(fun, np.zeros(sys.size), jac=True, hessp=hessp, method=MINIMISER, callback=watch,
-                       options={"gtol": gtol, "maxiter": max(MINIMISE_BUDGET * max_iter - total, 1),
-                                "initial_trust_radius": min(radius, 0.5 * widest), "max_trust_radius": widest})
+        # the subproblem solver can overflow on a nearly singular Hessian: that trial is non-finite, ``fun``
+        # rejects it and the region shrinks, so numpy's warning about it is noise
+        with np.errstate(over="ignore", invalid="ignore"):
+            res = minimize(fun, np.zeros(sys.size), jac=True, hessp=hessp, method=MINIMISER, callback=watch,
+                           options={"gtol": gtol, "maxiter": max(budget - total, 1),
+                                    "initial_trust_radius": min(radius, 0.5 * widest), "max_trust_radius": widest})
         total += int(res.nit)
         if stop["why"] == "unsafe":
             z = stop["safe"]
