@@ -113,6 +113,19 @@ def needed(scene, P: dict) -> bool:
     return bool(scene.load_path) or not chain.law_of(P).has(contacts.ELASTIC)
 
 
+def elastic_answer(scene, P: dict, opts: dict) -> tuple | None:
+    """(Attempt, Verdict) of a scene with a history law and no path entries whose [load] state stays in the
+    law's elastic range, solved by the elastic law's generated-C path (which prints nothing, so ``solve``
+    needs no stderr capture around it); None otherwise (``follow`` then decides, under the capture)."""
+    if scene.load_path or opts["method"] != "auto" or opts.get("guess") is not None:
+        return None
+    f = _Follower(scene, P, opts)
+    if not f.law.history:
+        return None
+    s = f.elastic_first_load((scene.strain, scene.t_cold, scene.t_hot), native_only=True)
+    return None if s is None else (s.attempt, s.verdict)
+
+
 def follow(scene, P: dict, opts: dict):
     """Follow the scene's load path: (last Attempt, its verdict, its parameters, [PathEntry per entry]).
 
@@ -230,14 +243,20 @@ class _Follower:
         s = self.last
         return s.attempt, s.verdict, s.P, self.entries[1:]
 
-    def elastic_first_load(self, load: tuple) -> _State | None:
+    def elastic_first_load(self, load: tuple, native_only: bool = False) -> _State | None:
         """The [load] state solved with the law's elastic range (Hertz) and its fast paths, if every contact
-        of it is in that range (``ContactLaw.in_elastic_range``); else None (the plastic path is followed)."""
+        of it is in that range (``ContactLaw.in_elastic_range``); else None (the plastic path is followed).
+        ``native_only``: only by auto's generated-C small-chain path (``methods.quiet``), None without it."""
         if self.law.elastic_range is None:
             return None
         el, P_el = self.elastic_scene()
         try:
-            a = methods.run(self.method, el, P_el, dict(self.opts))
+            # auto's generated-C small-chain path first, as ``solve`` takes it for the elastic law itself
+            a = methods.quiet(el, P_el, self.opts)
+            if a is None:
+                if native_only:
+                    return None
+                a = methods.run(self.method, el, P_el, dict(self.opts))
         except NoEquilibrium:
             return None
         v = a.verified or check(a.w, a.T, P_el, self.tol)
@@ -273,8 +292,12 @@ class _Follower:
         cached = sc.__dict__.get("_elastic_range")
         if cached is None:
             law = contacts.get(self.law.elastic_range)
-            cached = (dataclasses.replace(sc, contact=law.name, load_path=()),
-                      chain.for_law(self.P0, law, chain.force_scale(sc, law)))
+            el = dataclasses.replace(sc, contact=law.name, load_path=())
+            P_el = chain.for_law(self.P0, law, chain.force_scale(sc, law))
+            # the copy's own cached parameters (as ``scene_parameters`` keeps them), so that its parameter
+            # vector is flattened once, not at every solve
+            object.__setattr__(el, "_parameters", P_el)
+            cached = (el, P_el)
             object.__setattr__(sc, "_elastic_range", cached)
         return cached
 

@@ -42,9 +42,13 @@ def solve(scene: Scene | str | os.PathLike, **options) -> Result:
             P = scene_parameters(scene)
             # auto's compiled small-chain path runs generated C code, which prints nothing: redirecting
             # fd 2 around it would cost about 5 us, some 7 % of a short chain's solve
-            attempt = None if paths.needed(scene, P) else methods.quiet(scene, P, opts)
-            if attempt is not None:
-                return _result(scene, P, opts, attempt, attempt.verified, [], t0)
+            if paths.needed(scene, P):  # a law with history in its elastic range is the elastic law's answer
+                found = paths.elastic_answer(scene, P, opts)
+            else:
+                attempt = methods.quiet(scene, P, opts)
+                found = None if attempt is None else (attempt, attempt.verified)
+            if found is not None:
+                return _result(scene, P, opts, found[0], found[1], [], t0)
         with backend.captured_stderr() as chatter:
             try:
                 if packing:  # a [packing] scene: the network solver
