@@ -64,3 +64,26 @@ def test_the_minimisation_never_lets_a_pair_close_unseen():
     assert its > 0 and float(np.abs(xm - x).max()) > 2 * m.ell  # it did move far
     ev = nw.evaluate(m, nw.search(m, xm, T, 0.0), xm, T)
     assert float(np.abs(ev.force).max()) / m.F_s < 1e-8
+
+
+def test_an_unsolved_sphere_left_grazing_a_solved_one_is_moved_out_and_the_rest_stay(solved):
+    # the minimisation's tolerance can leave a rattler touching a neighbour by ~1e-12 m: enough heat from a
+    # hot solved sphere into the rattler (judged at t_cold) to fail the completeness test (seen on a
+    # 100-sphere packing without expansion); the rattler is moved out, the solved spheres stay
+    s, r = solved
+    model = sv.build_model(s)
+    x, T = (np.array(v, dtype=float) for v in r.state)
+    active = np.isfinite(T)
+    Tv = np.where(active, T, model.t_cold)
+    rattler = int(r.rattlers[0])
+    ev = nw.evaluate(model, nw.search(model, x, Tv, 2e-4), x, Tv)  # neighbours within 0.2 R
+    mine = ((ev.cs.i == rattler) & active[ev.cs.j]) | ((ev.cs.j == rattler) & active[ev.cs.i])
+    k = int(np.flatnonzero(mine)[np.argmax(ev.gamma[mine])])
+    towards = ev.n[k] if ev.cs.i[k] == rattler else -ev.n[k]
+    x[rattler] += towards * (1e-12 - ev.gamma[k])  # now overlapping that neighbour by 1e-12 m
+    nudged = nw.evaluate(model, nw.search(model, x, Tv, 0.0), x, Tv)
+    assert (((nudged.cs.i == rattler) | (nudged.cs.j == rattler)) & (nudged.gamma > 0)).any()
+    x2 = sv.clear_unsolved(model, x, Tv, active)
+    ev2 = nw.evaluate(model, nw.search(model, x2, Tv, 0.0), x2, Tv)
+    assert not (((ev2.cs.i == rattler) | (ev2.cs.j == rattler)) & (ev2.gamma > 0)).any()
+    assert list(np.flatnonzero(np.abs(x2 - x).max(axis=1) > 0)) == [rattler]

@@ -70,6 +70,10 @@ MINIMISER = "trust-krylov"
 MINIMISED = 1e-9
 #: Coupled residual (scaled) below which the minimisations stop and plain coupled Newton finishes.
 POLISH = 1e-6
+#: Passes of moving the unsolved spheres out of their last overlaps (``clear_unsolved``), and by how much
+#: more than the overlap (a contact cleared by exactly its overlap still touches by rounding).
+CLEAR_PASSES = 20
+CLEAR_FACTOR = 1.5
 #: Outer passes (search, solve, search again) before giving up on a stable contact set.
 MAX_OUTER = 12
 
@@ -412,6 +416,41 @@ LOOSE = ("no closed load path: the packing is loose at this strain (with every s
          "radius between the wall temperatures, minimising the elastic energy leaves no force on the hot wall)")
 
 
+def clear_unsolved(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarray,
+                   passes: int = CLEAR_PASSES) -> np.ndarray:
+    """Centres (m) with each unsolved sphere moved out of the overlaps it still has (T: K, unsolved at t_cold).
+
+    A sphere not joined to the walls carries nothing, and any place in its
+    cage is its equilibrium; the minimisation leaves it touching a neighbour
+    by the overlap its stopping tolerance allows (a random packing without
+    expansion: 4e-12 m, 2.5e-8 N, but 8e-5 W of heat from a solved sphere at
+    354 K into the rattler, which is held at t_cold). Moving it out along the
+    contact normals places it where the exact minimisation would (a rattler
+    touches nothing); the solved spheres are not moved. Overlaps that the
+    passes do not clear are left for the verifier to judge.
+    """
+    if active.all():
+        return x
+    x = x.copy()
+    axes = list(model.axes)
+    for _ in range(passes):
+        ev = nw.evaluate(model, nw.search(model, x, T, 0.0), x, T)
+        cs = ev.cs
+        closed = ev.gamma > 0
+        ui, uj = closed & ~active[cs.i], closed & ~active[cs.j]
+        wall = (ev.w_gamma > 0) & ~active[cs.wall_i]
+        if not (ui.any() or uj.any() or wall.any()):
+            break
+        # past the contact by a hair: exactly the overlap would leave it touching by rounding
+        step = np.zeros_like(x)
+        share = np.where(ui & uj, 0.5, 1.0) * ev.gamma * CLEAR_FACTOR
+        np.add.at(step, cs.i[ui], -(share[ui, None] * ev.n[ui]))
+        np.add.at(step, cs.j[uj], share[uj, None] * ev.n[uj])
+        np.add.at(step, cs.wall_i[wall], 0.5 * CLEAR_FACTOR * ev.w_gamma[wall, None] * ev.w_normal[wall])
+        x[:, axes] += step[:, axes]
+    return x
+
+
 def prove_loose(model, x, tol, max_iter):
     """(relaxed centres, loose): minimise the energy with every sphere free and every radius at its largest.
 
@@ -575,6 +614,7 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
         new_active = wall_connected(model, ev, gmin)
         missing = closed_keys(model, ev, active) - cs.keys(model)
         if not missing and np.array_equal(new_active, active):
+            x = clear_unsolved(model, x, Tv, active)
             return Answer(x=x, T=np.where(active, T, np.nan), active=active, iterations=iterations, method=method,
                           notes=notes)
         active = new_active
