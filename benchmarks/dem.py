@@ -824,6 +824,10 @@ def _slope(ns, ts) -> float:
     return float(np.polyfit(np.log(ns), np.log(ts), 1)[0])
 
 
+#: Force (over the mean contact force) below which a contact in one contact set only is a grazing one.
+GRAZING = 1e-6
+
+
 def random_notes(c: dict) -> list[str]:
     """The reading of a random-packing run, every number taken from ``c``."""
     cases = c["cases"]
@@ -880,7 +884,14 @@ def random_notes(c: dict) -> list[str]:
                      f"differ by at most {dF:.1e} (relative).")
         for x in both:
             cs = x["contact_sets"]
-            if cs["only_ours"] or cs["only_theirs"]:
+            largest = max(cs["max_only_ours"], cs["max_only_theirs"]) / x["f_ours"].mean()
+            if (cs["only_ours"] or cs["only_theirs"]) and largest <= GRAZING:
+                # a pair that one code closes by rounding carries nothing: the same state, not another one
+                notes.append(f"- **{x['label']}: the same state.** The {cs['only_ours'] + cs['only_theirs']} "
+                             f"pair contacts in one set only are grazing (the largest carries {largest:.1e} of "
+                             f"the mean force), and the hot-wall forces differ by "
+                             f"{rel(x['F_hot_lg'], x['F_ours']):+.1e}.")
+            elif cs["only_ours"] or cs["only_theirs"]:
                 notes.append(
                     f"- **{x['label']}: two different states.** {cs['only_ours']} pair contacts are only in "
                     f"thermoopt's set and {cs['only_theirs']} only in LIGGGHTS' (the largest carrying "
