@@ -84,7 +84,10 @@ def lowest_eigenvalue(K: sp.spmatrix, shift: float) -> tuple[float, np.ndarray]:
     if n <= 200:  # small: dense is exact and cheap
         w, v = sla.eigh(K.toarray(), subset_by_index=[0, 0])
         return float(w[0]), v[:, 0]
-    w, v = spla.eigsh(sp.csc_matrix(K), k=1, sigma=-shift, which="LM", tol=1e-8, maxiter=2000)
+    # a fixed start: ARPACK's own random start continues its generator from the process's earlier calls, so
+    # the eigenvector (and the saddle escape that follows it) would depend on what ran before
+    v0 = np.random.default_rng(0).standard_normal(n)
+    w, v = spla.eigsh(sp.csc_matrix(K), k=1, sigma=-shift, which="LM", tol=1e-8, maxiter=2000, v0=v0)
     return float(w[0]), v[:, 0]
 
 
