@@ -46,7 +46,12 @@ def test_json_has_every_key_of_the_interface(capsys, tmp_path):
 
 
 def test_contact_lost_exits_3_with_the_reason(capsys):
-    rc, out, err = run(["solve", FCC, "--set", "load.t_hot=150", "--set", "load.strain=0.0005",
+    # cooled to 150 K at the hot wall, the lattice contracts by about 1.3e-3 against a strain of 2e-4; from the
+    # start's temperatures it has no load path at all, so the solve starts from its largest radii, where it
+    # holds, and the heat balance cools it out of contact. (At strain 5e-4, closer to holding, the coupled
+    # steps stalled at a residual of 5e-3 on a third of the runs, by rounding alone: a ConvergenceError, exit 3
+    # without this reason; docs/packings.md.)
+    rc, out, err = run(["solve", FCC, "--set", "load.t_hot=150", "--set", "load.strain=0.0002",
                         "--set", "solve.continuation=none"], capsys)
     assert rc == 3 and "load path" in err and err.count("\n") == 1
 

@@ -40,6 +40,11 @@ DIRECT_MAX = 600
 KRYLOV_RTOL = 1e-7
 #: Krylov iterations beyond which the reused preconditioner is rebuilt for the next Newton step.
 REBUILD_AFTER = 25
+#: A diagonal pivot is kept while it is at least this fraction of its column's largest entry (SuperLU's
+#: symmetric mode; 0.01 costs no accuracy on the packings' matrices, 0.1 adds 10-20 % fill).
+PIVOT_THRESHOLD = 0.01
+#: Backward error (relative to |A| |x| + |b|) above which a symmetric-mode factor is redone with partial pivoting.
+BACKWARD_ERROR = 1e-10
 #: GMRES restart cycles (of 60) before the exact solve takes over. Where multigrid suits the matrix GMRES
 #: converges in about 20 iterations; where it does not (the coupled Newton systems of a random packing,
 #: whose stiffness has many soft modes) more cycles only delay the LU (1,000 spheres: 10 s of failing
@@ -52,19 +57,47 @@ class SingularMatrix(ArithmeticError):
 
 
 class Factor:
-    """A sparse LU factorisation (SuperLU, fill-reducing ordering of A + A^T)."""
+    """A sparse LU factorisation (SuperLU) that keeps the symmetric structure of the Newton matrices.
+
+    The packing's matrices are structurally symmetric and nearly so in value
+    (the coupling of positions and temperatures is the only asymmetric part),
+    so SuperLU runs in its symmetric mode: one fill-reducing ordering of
+    A + A^T applied to rows and columns alike, and the diagonal taken as the
+    pivot unless it is below ``PIVOT_THRESHOLD`` of its column. SuperLU's
+    default (partial pivoting by columns) destroys that ordering: 1,000
+    spheres (3,964 unknowns), 2.6 times the fill and 5 times the time
+    (0.43 s against 0.08 s). Each solve checks its own residual; a
+    factor whose weak pivots cost accuracy is redone with partial pivoting.
+    """
 
     def __init__(self, A: sp.spmatrix):
+        self._A = sp.csc_matrix(A)
+        self._size = float(np.abs(self._A.data).max()) if self._A.nnz else 0.0
+        self._lu = self._factor(PIVOT_THRESHOLD)
+        self._partial = False
+
+    def _factor(self, threshold: float):
         try:
-            self._lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A")
+            return spla.splu(self._A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=threshold,
+                             options={"SymmetricMode": threshold < 1.0})
         except RuntimeError as exc:  # "Factor is exactly singular"
             raise SingularMatrix(str(exc)) from None
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        x = self._lu.solve(np.asarray(b, dtype=float))
+        b = np.asarray(b, dtype=float)
+        x = self._lu.solve(b)
+        if not self._partial and not self._accurate(x, b):
+            self._lu, self._partial = self._factor(1.0), True
+            x = self._lu.solve(b)
         if not np.all(np.isfinite(x)):
             raise SingularMatrix("the sparse solve returned non-finite values")
         return x
+
+    def _accurate(self, x: np.ndarray, b: np.ndarray) -> bool:
+        if not np.all(np.isfinite(x)):
+            return False
+        scale = self._size * float(np.abs(x).max()) + float(np.abs(b).max())
+        return float(np.abs(self._A @ x - b).max()) <= BACKWARD_ERROR * scale
 
 
 def factorize(A: sp.spmatrix) -> Factor:
@@ -87,7 +120,10 @@ def lowest_eigenvalue(K: sp.spmatrix, shift: float) -> tuple[float, np.ndarray]:
     # a fixed start: ARPACK's own random start continues its generator from the process's earlier calls, so
     # the eigenvector (and the saddle escape that follows it) would depend on what ran before
     v0 = np.random.default_rng(0).standard_normal(n)
-    w, v = spla.eigsh(sp.csc_matrix(K), k=1, sigma=-shift, which="LM", tol=1e-8, maxiter=2000, v0=v0)
+    # shift-invert through our own factor: scipy's would factorise K + shift I with partial pivoting (5x slower)
+    inverse = factorize(sp.csc_matrix(K) + shift * sp.identity(n, format="csc"))
+    OPinv = spla.LinearOperator((n, n), matvec=inverse.solve, dtype=float)
+    w, v = spla.eigsh(sp.csc_matrix(K), k=1, sigma=-shift, which="LM", tol=1e-8, maxiter=2000, v0=v0, OPinv=OPinv)
     return float(w[0]), v[:, 0]
 
 
@@ -108,13 +144,14 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
     whole system has ``dim`` unknowns per sphere. ``cache``: a dict kept by
     the caller across the Newton iterations of one solve, in which the
     multigrid preconditioner is built once and reused (rebuilt when the
-    iteration does not converge with it). Raises SingularMatrix.
+    iteration does not converge with it); once a fresh one has failed, the
+    later solves sharing the cache go straight to the LU. Raises SingularMatrix.
     """
     n = A.shape[0]
-    if n <= DIRECT_MAX or pyamg is None:
+    cache = {} if cache is None else cache
+    if n <= DIRECT_MAX or pyamg is None or cache.get("direct"):
         return factorize(A).solve(b)
     A = sp.csr_matrix(A)
-    cache = {} if cache is None else cache
     scale = float(np.abs(b).max()) or 1.0
     for fresh in (False, True):
         rebuilt = fresh or cache.get("M") is None or cache.get("shape") != A.shape
@@ -131,7 +168,8 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
             if count[0] > REBUILD_AFTER:  # the matrix has drifted from the preconditioner's: rebuild next time
                 cache["M"] = None
             return x * scale
-        if rebuilt:  # a fresh preconditioner has failed already: another would too
+        if rebuilt:  # a fresh preconditioner has failed already: another would too, and so would the next
+            cache["direct"] = True  # Newton step's (the matrices of one solve differ little): go direct from now on
             break
     return factorize(A).solve(b)  # the iteration stalled even with a fresh preconditioner: the exact solve
 

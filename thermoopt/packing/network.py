@@ -355,23 +355,39 @@ def dof_layout(model: Model, active: np.ndarray):
 
 
 class _Triplets:
-    """COO triplets, dropping entries whose row or column is not an unknown (-1)."""
+    """COO triplets, dropping entries whose row or column is not an unknown (-1).
 
-    def __init__(self):
-        self.r, self.c, self.v = [], [], []
+    With the ``Pattern`` of an earlier assembly on the same contacts and
+    numbering only the values are gathered: the indices, which unknowns they
+    touch and their summation are the pattern's (broadcasting and masking the
+    index arrays cost 10 times the values).
+    """
+
+    def __init__(self, pattern: "Pattern | None" = None):
+        self.pattern = pattern
+        self.r, self.c, self.v, self.shapes = [], [], [], []
 
     def add(self, rows, cols, vals):
+        if self.pattern is not None:
+            self.v.append(np.broadcast_to(vals, self.pattern.shapes[len(self.v)]).ravel())
+            return
         rows, cols, vals = np.broadcast_arrays(rows, cols, vals)
-        m = (rows >= 0) & (cols >= 0)
-        self.r.append(rows[m]), self.c.append(cols[m]), self.v.append(vals[m])
+        self.shapes.append(rows.shape)
+        self.r.append(rows.ravel()), self.c.append(cols.ravel()), self.v.append(vals.ravel())
+
+    def _all(self, parts, dtype):
+        return np.concatenate(parts) if parts else np.zeros(0, dtype)
 
     def arrays(self):
-        if not self.r:
-            return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
-        return np.concatenate(self.r), np.concatenate(self.c), np.concatenate(self.v)
+        """(rows, cols, values) of the entries on unknowns, and the mask that kept them."""
+        r, c, v = self._all(self.r, int), self._all(self.c, int), self._all(self.v, float)
+        keep = (r >= 0) & (c >= 0)
+        return r[keep], c[keep], v[keep], keep
 
-    def matrix(self, size: int) -> sp.csc_matrix:
-        r, c, v = self.arrays()
+    def matrix(self, size: int) -> sp.spmatrix:
+        if self.pattern is not None:
+            return self.pattern.matrix(self._all(self.v, float))
+        r, c, v, _ = self.arrays()
         return sp.csc_matrix((v, (r, c)), shape=(size, size))
 
 
@@ -380,20 +396,27 @@ class Pattern:
 
     Newton's matrices on one candidate set share their triplet layout, so
     summing duplicates and sorting (the cost of a COO -> CSR conversion) is
-    done once; each iteration only accumulates the values.
+    done once; each iteration only accumulates the values (times ``scale``,
+    per kept triplet, when given). Made by ``jacobian_pattern``.
     """
 
-    def __init__(self, rows: np.ndarray, cols: np.ndarray, size: int):
+    def __init__(self, rows: np.ndarray, cols: np.ndarray, size: int, shapes: list, keep: np.ndarray,
+                 scale: np.ndarray | None = None):
         key = rows.astype(np.int64) * size + cols
         self.keys, self.inverse = np.unique(key, return_inverse=True)
         r = self.keys // size
         self.indices = (self.keys % size).astype(np.int32)
         self.indptr = np.searchsorted(r, np.arange(size + 1)).astype(np.int32)
-        self.size, self.n_triplets = size, len(rows)
+        self.size, self.shapes = size, shapes
+        # one sparse product sums the triplets of every entry, scaled, over all of them (the dropped ones with
+        # no column): 4 times faster than masking and a bincount
+        kept = np.flatnonzero(keep)
+        weight = np.ones(len(kept)) if scale is None else scale
+        self._sum = sp.csr_matrix((weight, (self.inverse, kept)), shape=(len(self.keys), len(keep)))
 
     def matrix(self, vals: np.ndarray) -> sp.csr_matrix:
-        data = np.bincount(self.inverse, vals, minlength=len(self.keys))
-        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.size, self.size))
+        """The matrix of all triplet values (kept or not, in the order of the assembly)."""
+        return sp.csr_matrix((self._sum @ vals, self.indices, self.indptr), shape=(self.size, self.size))
 
 
 def pair_stiffness(ev: Evaluation):
@@ -404,31 +427,47 @@ def pair_stiffness(ev: Evaluation):
     return ev.p_dF_dg[:, None, None] * nn - geo * (np.eye(3)[None] - nn)
 
 
+def jacobian_pattern(model: Model, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, size: int,
+                     temperatures: bool = True, geometric: bool = True, row_scale: np.ndarray | None = None,
+                     col_scale: np.ndarray | None = None) -> Pattern:
+    """The ``Pattern`` of ``jacobian`` on ev's contacts and this numbering; with the scales, its matrices are
+    diag(row_scale) J diag(col_scale)."""
+    tr = _Triplets()
+    _assemble(tr, ev, pos, tem, temperatures, geometric)
+    r, c, _, keep = tr.arrays()
+    scale = None if row_scale is None else row_scale[r] * col_scale[c]
+    return Pattern(r, c, size, tr.shapes, keep, scale)
+
+
 def jacobian(model: Model, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, size: int,
-             temperatures: bool = True, geometric: bool = True, triplets: bool = False):
+             temperatures: bool = True, geometric: bool = True, pattern: Pattern | None = None) -> sp.spmatrix:
     """d(residual)/d(unknowns) in SI units: rows [force on each coordinate, heat into each sphere].
 
     The row of coordinate a of sphere p is ``pos[p, a]``, that of its heat
     ``tem[p]``; columns likewise. ``temperatures=False`` gives the mechanical
     block only (rows and columns of positions). ``geometric=False`` drops
     the -F/d (I - n n^T) term (a positive semi-definite stiffness).
-    ``triplets=True`` returns (rows, cols, values) instead of the matrix.
+    ``pattern``: from ``jacobian_pattern`` with the same contacts, numbering
+    and flags; only the values are then computed.
     """
-    tr = _Triplets()
+    tr = _Triplets(pattern)
+    _assemble(tr, ev, pos, tem, temperatures, geometric)
+    return tr.matrix(size)
+
+
+def _assemble(tr: _Triplets, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, temperatures: bool,
+              geometric: bool) -> None:
     i, j = ev.cs.i, ev.cs.j
     K = pair_stiffness(ev) if geometric else ev.p_dF_dg[:, None, None] * (ev.n[:, :, None] * ev.n[:, None, :])
+    # each block is added in one call (stacked over its terms): the assembly is part of every Newton and
+    # trust-region iteration, and 36 small additions cost 3 times the time of one large one
     # force on j = F n; d/dx_j = -K, d/dx_i = +K; force on i the negative
-    for a in range(3):
-        for b in range(3):
-            kab = K[:, a, b]
-            tr.add(pos[j, a], pos[j, b], -kab)
-            tr.add(pos[j, a], pos[i, b], kab)
-            tr.add(pos[i, a], pos[i, b], -kab)
-            tr.add(pos[i, a], pos[j, b], kab)
+    pi, pj = pos[i], pos[j]
+    tr.add(np.stack([pj, pj, pi, pi])[:, :, :, None], np.stack([pj, pi, pi, pj])[:, :, None, :],
+           np.stack([-K, K, -K, K]))
     wi, wn = ev.cs.wall_i, ev.w_normal
     # wall: force F e, gamma = 2 (R - d), d(d)/dx = e  ->  d(F e)/dx = -2 k_n e e^T
-    for a in range(3):
-        tr.add(pos[wi, a], pos[wi, a], -2 * ev.w_dF_dg * wn[:, a] ** 2)
+    tr.add(pos[wi], pos[wi], -2 * ev.w_dF_dg[:, None] * wn ** 2)
     if temperatures:
         dRdT = ev.dRdT
         R, Rs = ev.R, ev.R_star
@@ -437,38 +476,28 @@ def jacobian(model: Model, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, siz
         dFj = (ev.p_dF_dg + ev.p_dF_dR * (Rs / R[j]) ** 2) * dRdT[j]
         dGi = (ev.p_dG_dg + ev.p_dG_dR * (Rs / R[i]) ** 2) * dRdT[i]
         dGj = (ev.p_dG_dg + ev.p_dG_dR * (Rs / R[j]) ** 2) * dRdT[j]
-        for a in range(3):
-            na = ev.n[:, a]
-            tr.add(pos[j, a], tem[i], na * dFi)
-            tr.add(pos[j, a], tem[j], na * dFj)
-            tr.add(pos[i, a], tem[i], -na * dFi)
-            tr.add(pos[i, a], tem[j], -na * dFj)
+        n = ev.n
+        ti, tj = tem[i][:, None], tem[j][:, None]
+        tr.add(np.stack([pj, pj, pi, pi]), np.stack([ti, tj, ti, tj]),
+               np.stack([n * dFi[:, None], n * dFj[:, None], -n * dFi[:, None], -n * dFj[:, None]]))
         dT = ev.T[i] - ev.T[j]
         dQi = ev.G + dT * dGi  # Q = G (T_i - T_j), i -> j
         dQj = -ev.G + dT * dGj
-        tr.add(tem[j], tem[i], dQi)
-        tr.add(tem[j], tem[j], dQj)
-        tr.add(tem[i], tem[i], -dQi)
-        tr.add(tem[i], tem[j], -dQj)
-        for a in range(3):
-            # dQ/dx_j = dG/dgamma (T_i - T_j) (-n), dQ/dx_i the negative
-            dqa = -dT * ev.p_dG_dg * ev.n[:, a]
-            tr.add(tem[j], pos[j, a], dqa)
-            tr.add(tem[j], pos[i, a], -dqa)
-            tr.add(tem[i], pos[j, a], -dqa)
-            tr.add(tem[i], pos[i, a], dqa)
+        tr.add(np.stack([tem[j], tem[j], tem[i], tem[i]]), np.stack([tem[i], tem[j], tem[i], tem[j]]),
+               np.stack([dQi, dQj, -dQi, -dQj]))
+        # dQ/dx_j = dG/dgamma (T_i - T_j) (-n), dQ/dx_i the negative
+        dq = -(dT * ev.p_dG_dg)[:, None] * n
+        tr.add(np.stack([tj, tj, ti, ti]), np.stack([pj, pi, pj, pi]), np.stack([dq, -dq, -dq, dq]))
         # walls: d gamma/dT = 2 dR/dT, R* = R/2 so dR*/dT = dR/dT / 2
         wdF = (2 * ev.w_dF_dg + 0.5 * ev.w_dF_dR) * dRdT[wi]
         wdG = (2 * ev.w_dG_dg + 0.5 * ev.w_dG_dR) * dRdT[wi]
-        for a in range(3):
-            tr.add(pos[wi, a], tem[wi], wn[:, a] * wdF)
+        tw = tem[wi][:, None]
+        tr.add(pos[wi], tw, wn * wdF[:, None])
         cond = ev.w_conducting
         dTw = ev.T[wi] - ev.w_Tw
         tr.add(tem[wi], tem[wi], np.where(cond, -(ev.w_G + dTw * wdG), 0.0))
-        for a in range(3):
-            # Q_w = G (T - T_w) out of the sphere; dG/dx = dG/dgamma * (-2 e)
-            tr.add(tem[wi], pos[wi, a], np.where(cond, 2 * dTw * ev.w_dG_dg * wn[:, a], 0.0))
-    return tr.arrays() if triplets else tr.matrix(size)
+        # Q_w = G (T - T_w) out of the sphere; dG/dx = dG/dgamma * (-2 e)
+        tr.add(tw, pos[wi], np.where(cond, 2 * dTw * ev.w_dG_dg, 0.0)[:, None] * wn)
 
 
 def gather(model: Model, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, size: int) -> np.ndarray:

@@ -120,8 +120,9 @@ def grazing_overlap(model: nw.Model, tol: float) -> float:
     return 2 * model.ell * 5 * tol ** (2 / 3)
 
 
-def wall_connected(model: nw.Model, ev: nw.Evaluation, gamma_min: float = 0.0) -> np.ndarray:
-    """(N,) True for spheres that contacts with overlap > ``gamma_min`` join to the cold or hot wall."""
+def _wall_labels(model: nw.Model, ev: nw.Evaluation, gamma_min: float) -> np.ndarray:
+    """Connected-component labels of the spheres (N,), the cold wall (index N) and the hot wall (N + 1),
+    joined by contacts with overlap > ``gamma_min``."""
     N = model.n
     closed = ev.gamma > gamma_min
     wclosed = (ev.w_gamma > gamma_min) & ev.w_conducting  # cold and hot walls: the load path's ends
@@ -130,8 +131,19 @@ def wall_connected(model: nw.Model, ev: nw.Evaluation, gamma_min: float = 0.0) -
     rows = np.concatenate([ev.cs.i[closed], ev.cs.wall_i[wclosed]])
     cols = np.concatenate([ev.cs.j[closed], wall_node[wclosed].astype(int)])
     g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(N + 2, N + 2))
-    _, label = connected_components(g, directed=False)
-    return np.isin(label[:N], [label[N], label[N + 1]])
+    return connected_components(g, directed=False)[1]
+
+
+def wall_connected(model: nw.Model, ev: nw.Evaluation, gamma_min: float = 0.0) -> np.ndarray:
+    """(N,) True for spheres that contacts with overlap > ``gamma_min`` join to the cold or hot wall."""
+    label = _wall_labels(model, ev, gamma_min)
+    return np.isin(label[:model.n], [label[model.n], label[model.n + 1]])
+
+
+def walls_joined(model: nw.Model, ev: nw.Evaluation, gamma_min: float = 0.0) -> bool:
+    """Whether contacts with overlap > ``gamma_min`` join the cold wall to the hot wall (a load path)."""
+    label = _wall_labels(model, ev, gamma_min)
+    return bool(label[model.n] == label[model.n + 1])
 
 
 def closed_keys(model: nw.Model, ev: nw.Evaluation, active: np.ndarray) -> set:
@@ -147,7 +159,8 @@ def closed_keys(model: nw.Model, ev: nw.Evaluation, active: np.ndarray) -> set:
 class _System:
     """The scaled residual and Jacobian of one inner solve (fixed candidate contacts and solved spheres)."""
 
-    def __init__(self, model: nw.Model, cs: nw.ContactSet, active: np.ndarray, x0, T0, unknowns: str):
+    def __init__(self, model: nw.Model, cs: nw.ContactSet, active: np.ndarray, x0, T0, unknowns: str,
+                 krylov: dict | None = None):
         self.model, self.cs, self.x0, self.T0 = model, cs, x0, T0
         pos, tem = nw.dof_layout(model, active)
         if unknowns == "heat":
@@ -164,7 +177,9 @@ class _System:
         self.col, self.row = nw.unknown_scales(model, self.pos, self.tem, self.size)
         self.with_T = unknowns != "mechanics"
         self._patterns: dict = {}
-        self._krylov: dict = {}  # multigrid preconditioners, reused across this system's Newton steps
+        # multigrid preconditioners (and whether they fail), reused across this system's Newton steps and, where
+        # the caller passes its own dict, across the systems of one solve
+        self._krylov: dict = {} if krylov is None else krylov
 
     def state(self, z):
         return nw.scatter(self.model, z, self.pos, self.tem, self.x0, self.T0)
@@ -175,13 +190,13 @@ class _System:
         return self.row * nw.gather(self.model, ev, self.pos, self.tem, self.size), ev
 
     def jacobian(self, ev, geometric=True):
-        r, c, v = nw.jacobian(self.model, ev, self.pos, self.tem, self.size, temperatures=self.with_T,
-                              geometric=geometric, triplets=True)
         pattern = self._patterns.get(geometric)
-        if pattern is None or pattern.n_triplets != len(r):  # one pattern per candidate set (and variant)
-            pattern = self._patterns[geometric] = nw.Pattern(r, c, self.size)
-            pattern.scale = self.row[r] * self.col[c]
-        return pattern.matrix(v * pattern.scale)
+        if pattern is None:  # one pattern per candidate set (and variant)
+            pattern = self._patterns[geometric] = nw.jacobian_pattern(
+                self.model, ev, self.pos, self.tem, self.size, temperatures=self.with_T, geometric=geometric,
+                row_scale=self.row, col_scale=self.col)
+        return nw.jacobian(self.model, ev, self.pos, self.tem, self.size, temperatures=self.with_T,
+                           geometric=geometric, pattern=pattern)
 
 
 def _regularised_solve(J: sp.spmatrix, rhs: np.ndarray, sys: "_System | None" = None,
@@ -318,91 +333,70 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
     Levenberg-Marquardt step would creep (hundreds of iterations).
 
     Contacts come from a Verlet list: the KD-tree search with
-    ``MINIMISE_SKIN`` search margins as skin. Once a sphere has moved a
-    quarter of the skin from the search, the minimisation restarts from a
-    fresh search; a step that moved one by more than half the skin is rolled
-    back first (with a smaller trust region). Every state it keeps therefore
-    has each sphere within half the skin of the search, so no pair can have
-    closed unseen. ``gtol``: bound on the 2-norm of the scaled force (the
-    energy gradient, F_s units). Raises ConvergenceError.
+    ``MINIMISE_SKIN`` search margins as skin. Every evaluation at which some
+    sphere has moved more than half the skin from the last search searches
+    again there first, so no pair can have closed unseen and the function
+    the minimiser sees is the exact energy throughout: the list is only an
+    acceleration, and the minimisation is one uninterrupted trust-region
+    run. (Restarting it at each new search instead, as before, cost 2,000
+    restarts at 10,000 spheres: one sphere reaching the skin ended a run in
+    which the packing as a whole had barely moved.) ``gtol``: bound on the
+    2-norm of the scaled force (the energy gradient, F_s units). Raises
+    ConvergenceError.
     """
     from scipy.optimize import minimize
 
-    margin = MINIMISE_SKIN * search_margin(model)
+    skin = MINIMISE_SKIN * search_margin(model)
     energy_scale = model.F_s * model.ell
-    reach = 0.25 * margin / model.ell  # scaled
-    total, radius = 0, min(1.0, 0.5 * reach)
+    reach = 0.5 * skin  # a sphere may move this far (m) from the last search before the list can miss a pair
     budget = min(MINIMISE_BUDGET * max_iter, MINIMISE_PER_SPHERE * model.n + MINIMISE_BASE)
-    for _ in range(100 * max(max_iter, 1)):
-        cs = nw.search(model, x, T, margin, movable)
-        sys = _System(model, cs, movable, x, T, "mechanics")
-        if sys.size == 0:
-            return x, total
-        cache: dict = {}
+    first = _System(model, nw.search(model, x, T, skin, movable), movable, x, T, "mechanics")
+    if first.size == 0:
+        return x, 0
+    state = {"sys": first, "at": x, "z": None}
+    moving = np.flatnonzero(movable)
 
-        def at(z):  # residual and Hessian shared by fun and hessp at one point
-            if cache.get("z") is None or not np.array_equal(cache["z"], z):
-                g, ev = sys.residual(z, derivatives=True)
-                cache.update(z=z.copy(), g=g, ev=ev, H=None)
-            return cache
+    def at(z):  # residual and Hessian shared by fun and hessp at one point, on a list valid there
+        if state["z"] is None or not np.array_equal(state["z"], z):
+            xz, _ = first.state(z)
+            if float(np.sqrt(((xz[moving] - state["at"][moving]) ** 2).sum(axis=1)).max()) > reach:
+                # z stays relative to the first state: only the candidate pairs change
+                state["sys"] = _System(model, nw.search(model, xz, T, skin, movable), movable, x, T, "mechanics")
+                state["at"] = xz
+            g, ev = state["sys"].residual(z, derivatives=True)
+            state.update(z=z.copy(), g=g, ev=ev, H=None)
+        return state
 
-        def fun(z):
-            if not np.all(np.isfinite(z)):  # a failed subproblem solve: reject the trial, shrink the region
-                return math.inf, np.zeros_like(z)
-            c = at(z)
-            return c["ev"].energy / energy_scale, -c["g"]
+    def fun(z):
+        if not np.all(np.isfinite(z)):  # a failed subproblem solve: reject the trial, shrink the region
+            return math.inf, np.zeros_like(z)
+        c = at(z)
+        return c["ev"].energy / energy_scale, -c["g"]
 
-        def hessp(z, v):
-            c = at(z)
-            if c["H"] is None:
-                c["H"] = -sys.jacobian(c["ev"])
-            return c["H"] @ v
+    def hessp(z, v):
+        c = at(z)
+        if c["H"] is None:
+            c["H"] = -c["sys"].jacobian(c["ev"])
+        return c["H"] @ v
 
-        blocks = sys.pos[movable][:, list(model.axes)]  # each movable sphere's unknowns
-        # the trust region bounds the whole step's 2-norm; bounding it by one sphere's reach would make the
-        # steps of N spheres moving together sqrt(N) times too short (100 times at N = 10,000). So it
-        # may move every sphere by a reach at once, and safety is checked sphere by sphere instead: a step
-        # that moved one beyond half the skin is rolled back and the region shrunk
-        widest = reach * math.sqrt(max(len(blocks), 1))
-        stop = {"why": None, "safe": np.zeros(sys.size)}
-
-        def watch(intermediate_result):
-            z = intermediate_result.x
-            far = float(np.sqrt((z[blocks] ** 2).sum(axis=1)).max())
-            if far > 2 * reach:
-                stop["why"] = "unsafe"
-                raise StopIteration
-            stop["safe"] = z.copy()
-            if far > reach:
-                stop["why"] = "moved"
-                raise StopIteration
-
-        # the subproblem solver can overflow on a nearly singular Hessian: that trial is non-finite, ``fun``
-        # rejects it and the region shrinks, so numpy's warning about it is noise
-        with np.errstate(over="ignore", invalid="ignore"):
-            res = minimize(fun, np.zeros(sys.size), jac=True, hessp=hessp, method=MINIMISER, callback=watch,
-                           options={"gtol": gtol, "maxiter": max(budget - total, 1),
-                                    "initial_trust_radius": min(radius, 0.5 * widest), "max_trust_radius": widest})
-        total += int(res.nit)
-        if stop["why"] == "unsafe":
-            z = stop["safe"]
-            radius = 0.25 * float(np.linalg.norm(res.x - z))
-        else:
-            z = res.x
-            radius = max(float(np.linalg.norm(z)), 1e-3 * reach)
-        x, _ = sys.state(z)
-        if stop["why"] is not None:
-            continue
-        g = float(np.linalg.norm(at(res.x)["g"])) if sys.size else 0.0
-        # the trust region ends "failing to predict improvement" once energy differences reach rounding (a
-        # nearly open packing: tiny energies against F_s ell): the gradient, not the message, says whether it is
-        # at a minimum, to the accuracy the coupled Newton that follows needs
-        if res.success or g <= max(gtol, STALLED):
-            return x, total
-        raise ConvergenceError(f"energy minimisation: {res.message} (scaled force {g:.3g})", reason="max_iter",
-                               iterations=total, residual=g)
-    raise ConvergenceError("energy minimisation: the candidate contacts kept moving", reason="max_iter",
-                           iterations=total)
+    # the trust region bounds the whole step's 2-norm; bounding it by one sphere's skin would make the steps
+    # of N spheres moving together sqrt(N) times too short (100 times at N = 10,000)
+    widest = 0.5 * reach / model.ell * math.sqrt(max(len(moving), 1))
+    # the subproblem solver can overflow on a nearly singular Hessian: that trial is non-finite, ``fun``
+    # rejects it and the region shrinks, so numpy's warning about it is noise
+    with np.errstate(over="ignore", invalid="ignore"):
+        res = minimize(fun, np.zeros(first.size), jac=True, hessp=hessp, method=MINIMISER,
+                       options={"gtol": gtol, "maxiter": budget, "initial_trust_radius": min(1.0, 0.25 * widest),
+                                "max_trust_radius": widest})
+    x_min, _ = first.state(res.x)
+    g = float(np.linalg.norm(at(res.x)["g"]))
+    # the trust region ends "failing to predict improvement" once energy differences reach rounding (a
+    # nearly open packing: tiny energies against F_s ell): the gradient, not the message, says whether it is
+    # at a minimum, to the accuracy the coupled Newton that follows needs
+    if res.success or g <= max(gtol, STALLED):
+        return x_min, int(res.nit)
+    raise ConvergenceError(f"energy minimisation: {res.message} (scaled force {g:.3g})", reason="max_iter",
+                           iterations=int(res.nit), residual=g)
 
 
 def mechanical_temperatures(model: nw.Model, T: np.ndarray, active: np.ndarray) -> np.ndarray:
@@ -451,6 +445,12 @@ def clear_unsolved(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.nda
     return x
 
 
+def largest_radii_temperatures(model: nw.Model) -> np.ndarray:
+    """(N,) K: the wall temperature at which each sphere is largest (a radius is linear in T, and a steady
+    state's temperatures lie between the walls')."""
+    return np.where(model.alpha >= 0, max(model.t_cold, model.t_hot), min(model.t_cold, model.t_hot)).astype(float)
+
+
 def prove_loose(model, x, tol, max_iter):
     """(relaxed centres, loose): minimise the energy with every sphere free and every radius at its largest.
 
@@ -459,18 +459,21 @@ def prove_loose(model, x, tol, max_iter):
     force on the hot wall even then, no temperature field makes it carry
     load: "loose" is then a fact, not a guess from a failed solve.
     """
-    T_big = np.where(model.alpha >= 0, max(model.t_cold, model.t_hot), min(model.t_cold, model.t_hot)).astype(float)
+    T_big = largest_radii_temperatures(model)
     x, _ = minimise(model, x, T_big, np.ones(model.n, bool), MINIMISED, max_iter)
     ev = nw.evaluate(model, nw.search(model, x, T_big, 0.0), x, T_big)
     hot = np.asarray(model.walls, dtype=object)[ev.cs.wall_kind] == "hot" if len(ev.cs.wall_i) else np.zeros(0, bool)
     return x, not float(ev.w_F[hot].sum()) > 0
 
 
-def _load_path(model, x, T, tol, max_iter, method, iterations) -> np.ndarray:
-    """The spheres joined to the walls at (x, T); ContactLost (said why) when there are none."""
+def _load_path(model, x, T, tol, max_iter, method, iterations, span: bool = False) -> np.ndarray:
+    """The spheres joined to the walls at (x, T); ContactLost (said why) when there are none, or with
+    ``span`` when no chain of contacts joins the cold wall to the hot one (spheres left resting on one wall by
+    grazing overlaps carry nothing)."""
     ev = nw.evaluate(model, nw.search(model, x, T, 0.0), x, T)
-    keep = wall_connected(model, ev, grazing_overlap(model, tol))
-    if not keep.any():
+    gmin = grazing_overlap(model, tol)
+    keep = wall_connected(model, ev, gmin)
+    if not keep.any() or (span and not walls_joined(model, ev, gmin)):
         _, loose = prove_loose(model, x, tol, max_iter)
         if loose:
             raise ContactLost(LOOSE, method=method, iterations=iterations)
@@ -530,9 +533,11 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
     margin = search_margin(model)
     x, its = minimise(model, x, mechanical_temperatures(model, T, active), everyone, MINIMISED, max_iter)
     norm, escapes = math.inf, 0
+    krylov: dict = {}
+    farthest = []  # each step's first (full) trial, minimised: where the coupled direction leads
     for _ in range(max_iter):
         active = _load_path(model, x, mechanical_temperatures(model, T, active), tol, max_iter, method, its)
-        full = _System(model, nw.search(model, x, T, margin, active), active, x, T, "coupled")
+        full = _System(model, nw.search(model, x, T, margin, active), active, x, T, "coupled", krylov)
         r, ev = full.residual(np.zeros(full.size), derivatives=True)
         norm = float(np.abs(r).max()) if len(r) else 0.0
         if norm <= POLISH:
@@ -554,7 +559,9 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
         for _ in range(8):
             xt, Tt = full.state(t * dz)
             xt, k = minimise(model, xt, mechanical_temperatures(model, Tt, active), everyone, MINIMISED, max_iter)
-            whole = whole or (xt, Tt)
+            if whole is None:
+                whole = (xt, Tt)
+                farthest.append(whole)
             its += k + 1
             trial = _System(model, nw.search(model, xt, Tt, margin, active), active, xt, Tt, "coupled")
             rt, _ = trial.residual(np.zeros(trial.size))
@@ -562,9 +569,16 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
                 break
             t *= 0.5
         else:
-            # a step towards temperatures at which the packing lets go (cooling it below its strain) cannot
-            # lower the residual: that is a lost load path, and _load_path says so (ContactLost)
-            _load_path(model, whole[0], mechanical_temperatures(model, whole[1], active), tol, max_iter, method, its)
+            # steps towards temperatures at which the packing lets go (cooling it below its strain) cannot
+            # lower the residual: that is a lost load path, and _load_path says so (ContactLost). The full step
+            # of an earlier iteration may be the one that let go, a shorter one having been accepted (an fcc
+            # lattice cooled past its strain then stalls at a residual of 5e-3, the mechanics undoing each
+            # step); and the minimiser may leave the let-go spheres on the cold wall by overlaps just above
+            # grazing (1.8e-12 m against 1.1e-12 m, which side depending on rounding), so the test is that no
+            # chain of contacts joins the walls
+            for xf, Tf in reversed(farthest):
+                _load_path(model, xf, mechanical_temperatures(model, Tf, active), tol, max_iter, method, its,
+                           span=True)
             raise ConvergenceError(f"{method}: no step of the coupled Newton direction lowers the residual "
                                    f"(at {norm:.3g})", reason="line search", iterations=its, residual=norm)
         x, T = xt, Tt
@@ -588,7 +602,6 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
     """Solve on a contact set that the KD-tree search confirms at the answer (module docstring, 1-2)."""
     margin = search_margin(model)
     iterations = 0
-    everyone = np.ones(model.n, bool)
     gmin = grazing_overlap(model, tol)
     ev = nw.evaluate(model, nw.search(model, x, T, 0.0), x, T)
     active = wall_connected(model, ev, gmin)
@@ -598,7 +611,10 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
             x_free, loose = prove_loose(model, x, tol, max_iter)
             if loose:
                 raise ContactLost(LOOSE, method=method, iterations=iterations)
-            x = x_free
+            # it holds with every sphere at its largest, not at the start's temperatures: start there, loaded,
+            # and let the heat balance decide whether it cools out of contact (from the start's temperatures
+            # a cooled lattice has no load path to solve on: 'no sphere joined', where the answer is ContactLost)
+            x, T = x_free, largest_radii_temperatures(model)
             active = wall_connected(model, nw.evaluate(model, nw.search(model, x, T, 0.0), x, T), gmin)
             if not active.any():
                 raise ConvergenceError(f"{method}: no sphere is joined to the walls at the start, though the "
