@@ -163,7 +163,15 @@ def state_from_force(F: float, T: np.ndarray, P: dict, C: Constants | None = Non
     Rr, eps = P["radius"], P["strain"]
     steps = gamma[1:-1] - th[:-1] - th[1:] - eps * (Rr[:-1] + Rr[1:])
     w1 = gamma[0] / 2 - th[0] - eps * Rr[0]
-    return w1 + np.concatenate(([0.0], np.cumsum(steps)))
+    w = w1 + np.concatenate(([0.0], np.cumsum(steps)))
+    if C.law.has(contacts.ELASTIC):
+        return w
+    # The overlaps add up to the gap only to the rounding of the total (eps times strain times the chain's
+    # length), and all of it lands on the hot wall's overlap, where a plastically set contact's elastic part
+    # (gamma - gamma_p) is a small difference: a law with history spreads that remainder evenly over the
+    # contacts (at N = 1000 past yield the force spread it left failed verification)
+    miss = 2 * (th[-1] + eps * Rr[-1] - w[-1]) - gamma[-1]
+    return w + (miss / (2 * len(w))) * np.arange(1, len(w) + 1)
 
 
 def lost(P: dict, C: Constants, T: np.ndarray) -> ContactLost:
@@ -190,6 +198,33 @@ def series_heat(F: float, P: dict, T: np.ndarray, C: Constants | None = None):
     G = C.conductances(F, T)
     Q = (P["t_hot"] - P["t_cold"]) / float(np.sum(1 / G))
     return Q, P["t_cold"] + np.cumsum(Q / G[:-1])
+
+
+@np.errstate(over="ignore", invalid="ignore", divide="ignore")
+def series_march(F: float, P: dict, T: np.ndarray, C: Constants | None = None):
+    """(Q, T, R_star): the heat flow (W) and profile (K) at force F (N) with the heat end condition met.
+
+    A fixed point of the series chain: Q = dT / sum(1/G) and T = t_cold + Q cumsum(1/G) at the
+    conductances of the current profile. T enters only through the radii's expansion, and a uniform
+    change of every conductance leaves the profile as it is, so this settles at least as fast as
+    ``march``; the hot wall's heat balance holds to rounding (its polish is ``closure``'s).
+    """
+    C = _constants(P, C)
+    t_cold, dT = P["t_cold"], P["t_hot"] - P["t_cold"]
+    floor = max(1e-15 * max(P["T_s"], 1.0), 4 * _EPS * math.sqrt(len(T)) * float(np.max(np.abs(T))))
+    for _ in range(_FIXED_POINT_ITERS):
+        R_star = C.radii(T)
+        r = 1 / C.conductances(F, T, R_star)
+        Q = dT / float(np.sum(r))
+        T_new = t_cold + Q * np.cumsum(r[:-1])
+        change = float(np.max(np.abs(T_new - T)))
+        T = T_new
+        if not math.isfinite(change):
+            break
+        if change <= floor:
+            return Q, T, C.radii(T)
+    raise ConvergenceError("the series heat march did not settle (expansion too strong for a fixed point)",
+                           method="reduced", reason="march")
 
 
 def heat_at_force(F: float, P: dict, T: np.ndarray, C: Constants | None = None):
@@ -253,6 +288,10 @@ def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None
         if settled is not None:
             return settled
     T = linear_profile(P) if T0 is None else np.array(T0, dtype=float)
+    if FQ0 is None and not C.law.has(contacts.ELASTIC):
+        settled = _in_force(P, C, tol, T, max_iter)
+        if settled is not None:
+            return settled
     if FQ0 is not None:
         F, Q = FQ0
     else:
@@ -359,15 +398,107 @@ def _fixed_point(P: dict, C: Constants, tol: float):
         return None
     Q, _ = series_heat(F, P, T, C)
     target = max(tol * 1e-3, _resolvable(P, len(T)))
-    for k in range(3):
+    Q, T, c, count = _heat_polished(F, Q, P, T, C, target, 3)
+    return (F, Q, T, int(it[0]) + count) if np.max(np.abs(c)) <= target else None
+
+
+def _heat_polished(F: float, Q: float, P: dict, T: np.ndarray, C: Constants, target: float, tries: int):
+    """(Q, T, c, closures): the hot wall's heat balance at force F corrected for the rounding of the march's
+    cumulative sum (which a long chain amplifies there) by Newton on Q alone: T_N = t_cold + Q A in the
+    march's own rounded sums, G frozen. Stops once the scaled end conditions ``c`` of (F, Q) are within
+    ``target``, or after ``tries`` closures; Q, T are those ``c`` was evaluated at."""
+    for k in range(tries):
         c, T = closure(F, Q, P, T, C)
-        if np.max(np.abs(c)) <= target:
-            return F, Q, T, int(it[0]) + k + 1
-        # Newton on Q alone: T_N = t_cold + Q A in the march's own rounded sums, G frozen
+        if np.max(np.abs(c)) <= target or k == tries - 1:
+            return Q, T, c, k + 1
         G_N = C.conductances(F, T)[-1]
         A = (T[-1] - P["t_cold"]) / Q
         Q = Q + c[1] * P["Q_s"] / (G_N * A + 1)
-    return None
+
+
+def _in_force(P: dict, C: Constants, tol: float, T: np.ndarray, max_iter: int):
+    """(F, Q, T, iterations) of a law with history by the geometric end condition alone, in log F, with the
+    heat end condition met inside each evaluation (``series_march``); None where that does not settle to
+    the end conditions (Broyden on both then takes over).
+
+    At frozen history a yielded contact's force-overlap curve kinks at its largest overlap: the plastic
+    loading line above, the stiffer Hertz unloading of R_p below, and the previous state of a path (the
+    start) sits on those kinks. A Newton or Broyden step on (F, Q) predicts the unloading step many times
+    too short there and, with the heat condition tightly coupled to F, stalls; in one unknown the geometric
+    condition is monotone, so a secant search that brackets the root and then narrows it (Illinois)
+    crosses the kinks in a few evaluations, each one march.
+    """
+    F_s = P["F_s"]
+    target = tol * 1e-3
+
+    def g(s, T):
+        if not abs(s) < 700:
+            raise ConvergenceError("the force left the range of double precision", method="reduced",
+                                   reason="overflow")
+        F = F_s * math.exp(s)
+        Q, T, R_star = series_march(F, P, T, C)
+        return (half_sum(C.overlaps(F, R_star)) - C.need(T)) / (2 * P["ell"]), Q, T
+
+    try:
+        F = force_at_temperatures(T, P, C)
+    except ContactLost:
+        return None
+    evals = 0
+    try:
+        s0 = math.log(F / F_s)
+        g0, Q, T = g(s0, T)
+        evals += 1
+        if abs(g0) > target:
+            h = 1e-7 * max(1.0, abs(s0))
+            g1, _, _ = g(s0 - math.copysign(h, g0), T)  # the slope on the side the root lies
+            evals += 1
+            slope = (g0 - g1) / math.copysign(h, g0)
+            if not slope > 0:
+                return None
+            a = b = None  # a bracket: g(a) < 0 < g(b)
+            s, gs = s0, g0
+            step = -gs / slope
+            while evals < max_iter:
+                step = max(-5.0, min(5.0, step))
+                s_new = s + step
+                g_new, Q_new, T_new = g(s_new, T)
+                evals += 1
+                if not math.isfinite(g_new):
+                    step /= 4
+                    continue
+                if (g_new > 0) != (gs > 0) or g_new == 0:
+                    a, ga, b, gb = (s_new, g_new, s, gs) if g_new < 0 else (s, gs, s_new, g_new)
+                    if not a < b:
+                        return None  # a falling crossing: not the stable root (Broyden and the bracket decide)
+                    s, gs, Q, T = s_new, g_new, Q_new, T_new
+                    break
+                # same side: a secant through the last two points, at least as far again (on a kink the
+                # slope falls many times, so the secant alone would crawl)
+                secant = -g_new * (s_new - s) / (g_new - gs) if g_new != gs else 2 * step
+                step = secant if secant * step > 0 and abs(secant) > abs(step) else 2 * step
+                s, gs, Q, T = s_new, g_new, Q_new, T_new
+                if abs(gs) <= target:
+                    break
+            if a is not None and abs(gs) > target:
+                state = [T]
+
+                def narrowed(m):
+                    gm, Q_m, state[0] = g(m, state[0])
+                    return gm, Q_m, state[0]
+
+                _, _, last, count = _illinois(narrowed, a, ga, b, gb, target, max_iter - evals)
+                evals += count
+                if last is not None:
+                    s, gs, Q, T = last
+            s0 = s
+        F = F_s * math.exp(s0)
+        Q, T, c, count = _heat_polished(F, Q, P, T, C, max(target, _resolvable(P, len(T))), 4)
+        evals += count
+        if not np.max(np.abs(c)) <= max(tol, _resolvable(P, len(T))):
+            return None
+    except ConvergenceError:
+        return None
+    return F, Q, T, evals
 
 
 def _resolvable(P: dict, n: int) -> float:
@@ -402,15 +533,36 @@ def _bracketed(P: dict, C: Constants, tol: float):
         ga, gb = (_geometry_at(P["F_s"] * math.exp(v), P, T, C)[0] for v in (a, b))
         if not ga < 0 < gb:
             raise ConvergenceError("no bracket of the geometric end condition", method="reduced", reason="bracket")
-    side, count = 0, 0
-    while b - a > 1e-15 * max(1.0, abs(b)) and count < 200:
+    state = [T]
+
+    def geometry(m):
+        gm, _, state[0] = _geometry_at(P["F_s"] * math.exp(m), P, state[0], C)
+        return (gm,)
+
+    a, b, _, count = _illinois(geometry, a, ga, b, gb, tol * 1e-3, 200)
+    F = P["F_s"] * math.exp(0.5 * (a + b))
+    Q, T = heat_at_force(F, P, state[0], C)
+    return F, Q, T, count + len(grid)
+
+
+def _illinois(g, a: float, ga: float, b: float, gb: float, target: float, budget: int):
+    """The root of g in (a, b), g(a) < 0 < g(b), by the Illinois method (regula falsi that halves the value
+    kept at an end chosen twice running). ``g(m)`` returns a tuple whose first item is the value.
+
+    Returns (a, b, last, evaluations): the final bracket (a = b = m where |g(m)| <= target) and
+    ``last``, (m, *g(m)) of the last evaluation (None if none was made).
+    """
+    side, count, last = 0, 0, None
+    while b - a > 1e-15 * max(1.0, abs(b)) and count < budget:
         m = (a * gb - b * ga) / (gb - ga)
-        gm, Q, T = _geometry_at(P["F_s"] * math.exp(m), P, T, C)
+        if not a < m < b:
+            m = 0.5 * (a + b)
+        last = (m, *g(m))
+        gm = last[1]
         count += 1
-        if abs(gm) <= tol * 1e-3:
-            a = b = m
-            break
-        if (gm < 0) == (ga < 0):
+        if abs(gm) <= target:
+            return m, m, last, count
+        if gm < 0:
             a, ga = m, gm
             if side == -1:
                 gb /= 2
@@ -420,9 +572,7 @@ def _bracketed(P: dict, C: Constants, tol: float):
             if side == 1:
                 ga /= 2
             side = 1
-    F = P["F_s"] * math.exp(0.5 * (a + b))
-    Q, T = heat_at_force(F, P, T, C)
-    return F, Q, T, count + len(grid)
+    return a, b, last, count
 
 
 def bracket_force(P: dict, C: Constants) -> float:
