@@ -282,3 +282,45 @@ def test_parameters_for_the_elastic_range_are_the_hertz_scenes():
         assert np.array_equal(P[k], Q[k]) if isinstance(Q[k], np.ndarray) else P[k] == Q[k], k
     mp, mq = chain.material_constants(P), chain.material_constants(Q)
     assert set(mp) == set(mq) and all(np.array_equal(mp[k], mq[k]) for k in mq)
+
+
+ELASTIC_PATH = [{"t_hot": 450.0}, {"strain": 0.0035}, {"t_hot": 520.0, "strain": 0.0042}]
+
+
+@pytest.mark.parametrize("n", [12, 500])
+def test_elastic_tn_path_takes_the_elastic_route(n, monkeypatch):
+    """A TN path that stays below yield: every state (each step's end and its interior samples) is solved as
+    the Hertz scene at that load, and the entries are the Hertz path's; the plastic route agrees."""
+    data = _elastic_tn(n)
+    data["load"] = dict(data["load"], path=ELASTIC_PATH)
+    laws = []
+    run = paths.methods.run
+    monkeypatch.setattr(paths.methods, "run", lambda m, sc, P, o: laws.append(sc.contact) or run(m, sc, P, o))
+    quiet = paths.methods.quiet
+    monkeypatch.setattr(paths.methods, "quiet", lambda sc, P, o: laws.append(sc.contact) or quiet(sc, P, o))
+    hz = thermoopt.solve(Scene.from_dict(data))
+    laws.clear()
+    fast = thermoopt.solve(Scene.from_dict({**data, "model": {"contact": "thornton-ning"}}))
+    assert fast.converged and set(laws) == {"hertz"} and all(e["dissipated"] == 0 for e in fast.path)
+    assert [e["force"] for e in fast.path] == pytest.approx([e["force"] for e in hz.path], rel=1e-10)
+    assert [e["heat"] for e in fast.path] == pytest.approx([e["heat"] for e in hz.path], rel=1e-10)
+    np.testing.assert_allclose(fast.overlap, hz.overlap, rtol=1e-10)
+    # the plastic route (the elastic range switched off) follows the same path to the same states
+    monkeypatch.setattr(type(LAW), "in_elastic_range", lambda self, g, c: 0 * g > 0)
+    laws.clear()
+    slow = thermoopt.solve(Scene.from_dict({**data, "model": {"contact": "thornton-ning"}}))
+    assert "thornton-ning" in laws
+    assert [e["force"] for e in slow.path] == pytest.approx([e["force"] for e in hz.path], rel=1e-9)
+    np.testing.assert_allclose(slow.overlap, hz.overlap, rtol=1e-9)
+
+
+def test_a_path_that_yields_after_elastic_entries_leaves_the_elastic_route():
+    """Entries below yield take the elastic route; the entry that passes yield is followed under the law, and
+    the cycle back keeps its plastic set (less force than Hertz)."""
+    data = _elastic_tn(12)
+    data["chain"]["material"] = dict(data["chain"]["material"], p_y=1e10)
+    data["load"] = dict(data["load"], strain=0.002, path=[{"strain": 0.003}, {"strain": 0.006}, {"strain": 0.0055}])
+    hz = thermoopt.solve(Scene.from_dict(data))
+    tn = thermoopt.solve(Scene.from_dict({**data, "model": {"contact": "thornton-ning"}}))
+    assert tn.path[0]["force"] == pytest.approx(hz.path[0]["force"], rel=1e-10) and tn.path[0]["dissipated"] == 0
+    assert tn.path[1]["dissipated"] > 0 and tn.force < 0.99 * hz.force

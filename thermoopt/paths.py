@@ -33,7 +33,10 @@ is taken in one step (the proportional load from the reference state makes
 the overlaps grow monotonically), and solved with the law's elastic range
 (``ContactLaw.elastic_range``: Hertz for Thornton-Ning) and its fast paths,
 then verified under the law itself; so an elastic scene costs about what it
-costs under the elastic law.
+costs under the elastic law. So is every later state (a step's end or an
+interior sample) while no contact has yielded: where the elastic law's state
+at that load keeps every contact in the law's elastic range with the history
+so far, it is this law's state; else the law itself is solved there.
 """
 from __future__ import annotations
 
@@ -146,6 +149,7 @@ class _Follower:
         self.entries: list[PathEntry] = []
         self.last: _State | None = None
         self.guess = opts.get("guess")
+        self.declined = None  # a load whose state the law's elastic range is known not to hold
 
     # ------------------------------------------------------------ one frozen state
     def params(self, load: tuple) -> dict:
@@ -162,6 +166,10 @@ class _Follower:
         """
         P = self.params(load)
         self.precheck(P)
+        if load != self.declined and self.history_elastic():
+            s = self.elastic_state(load, lam, P)
+            if s is not None:
+                return s
         opts = dict(self.opts) if guess is None else dict(self.opts, guess=guess)
         if direct and guess is not None:
             opts["continuation"] = "none"
@@ -216,6 +224,8 @@ class _Follower:
             if self.law.history:
                 start, first = (0.0, sc.t_ref, sc.t_ref), 0
                 elastic = self.elastic_first_load(loads[0])
+                if elastic is None:
+                    self.declined = loads[0]  # the first leg's end is past yield: no second elastic try there
                 if elastic is not None and len(loads) == 1:
                     # no path entries: the [load] state is the answer, and its own summary is not reported
                     # (result.path lists path entries only), so the history and entry bookkeeping is skipped
@@ -246,10 +256,22 @@ class _Follower:
     def elastic_first_load(self, load: tuple, native_only: bool = False) -> _State | None:
         """The [load] state solved with the law's elastic range (Hertz) and its fast paths, if every contact
         of it is in that range (``ContactLaw.in_elastic_range``); else None (the plastic path is followed).
-        ``native_only``: only by auto's generated-C small-chain path (``methods.quiet``), None without it."""
+        ``native_only``: only by auto's generated-C small-chain path (``methods.quiet``), None without it.
+        The reference state's history, at the scene's load: the scene's own parameters (whose cached
+        material constants are then reused from solve to solve)."""
+        return self.elastic_state(load, 1.0, self.P0, native_only)
+
+    def elastic_state(self, load: tuple, lam: float, P: dict, native_only: bool = False) -> _State | None:
+        """The state at ``load`` (parameters ``P``, with the current history) solved with the law's elastic
+        range and its fast paths, if every contact of it is in that range with this history; else None.
+
+        Along a path that has not yielded anywhere, every step's end and its interior samples take this
+        route; a sample that does yield is then solved under the law itself (its turn is located as ever)."""
         if self.law.elastic_range is None:
             return None
         el, P_el = self.elastic_scene()
+        if load != (self.scene.strain, self.scene.t_cold, self.scene.t_hot):
+            P_el = dict(P_el, **dict(zip(KEYS, load)))  # as ``params``: the scene's, at another load
         try:
             # auto's generated-C small-chain path first, as ``solve`` takes it for the elastic law itself
             a = methods.quiet(el, P_el, self.opts)
@@ -262,12 +284,9 @@ class _Follower:
         v = a.verified or check(a.w, a.T, P_el, self.tol)
         if not v.ok:
             return None
-        # the reference state's history, at the scene's load: the scene's own parameters (whose cached
-        # material constants are then reused from solve to solve)
-        P = self.P0
         ce = v.contacts
         # the law's constants at this state: E*, R* as the elastic law had them, its fields (at each
-        # particle's temperature where tabulated) and the reference state's history
+        # particle's temperature where tabulated) and the history in P
         fields = chain.contact_fields(chain.at_temperature(P, a.T), self.law)
         c = chain.law_constants(P, fields, ce["E_star"], ce["R_star"])
         if not np.all(self.law.in_elastic_range(ce["gamma"], c)):
@@ -277,7 +296,7 @@ class _Follower:
         # the history update and the yield report read) are this law's. No second verification is needed.
         verdict = dataclasses.replace(v, contacts=dict(ce, law_constants=c))
         a.verified = verdict
-        return _State(1.0, P, a, verdict, verdict.contacts)
+        return _State(lam, P, a, verdict, verdict.contacts)
 
     def elastic_scene(self):
         """(scene, parameters) of this scene under its law's elastic range, made once per scene object.
