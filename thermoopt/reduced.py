@@ -65,11 +65,12 @@ class Constants:
         a = self.law.radius_from_force(F, self.constants(self.radii(T) if R_star is None else R_star))
         return conductances(a, self.P, self.k_star)
 
-    def force_for_length(self, need: float, R_star) -> float:
+    def force_for_length(self, need: float, R_star, rel: float = 0.0) -> float:
         """The force (N) at which the overlaps (walls counted half) add up to ``need`` (m) > 0.
 
         Explicit for a power law (every overlap is c_j F^(1/power)); otherwise
-        the total overlap is monotone in F and the root is bracketed in log F.
+        the total overlap is monotone in F and the root is bracketed in log F,
+        to rounding or, with ``rel``, to that relative width (a start needs no more).
         """
         if self.law.has(contacts.POWER_LAW):
             c = self.overlaps(1.0, R_star)
@@ -80,7 +81,7 @@ class Constants:
             lo, hi = hi, hi * 1e3
         for _ in range(200):  # bisection in log F: a factor 2^-200 of the bracket is far below rounding
             mid = math.sqrt(lo * hi)
-            if not lo < mid < hi:
+            if not lo < mid < hi or hi <= lo * (1 + rel):
                 break
             lo, hi = (mid, hi) if total(mid) < 0 else (lo, mid)
         return hi
@@ -180,8 +181,9 @@ def lost(P: dict, C: Constants, T: np.ndarray) -> ContactLost:
     return existence.lost(P, P["strain"] + (C.slack(C.radii(T), T) - C.need(T)) / C.L0, T)
 
 
-def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) -> float:
-    """The chain force (N) at known temperatures: explicit, since gamma_j = c_j F^(2/3).
+def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None, rel: float = 0.0) -> float:
+    """The chain force (N) at known temperatures: explicit, since gamma_j = c_j F^(2/3) (else to ``rel``,
+    see ``Constants.force_for_length``).
 
     Raises ContactLost when the chain at these temperatures no longer spans the gap.
     """
@@ -189,7 +191,7 @@ def force_at_temperatures(T: np.ndarray, P: dict, C: Constants | None = None) ->
     need = C.need(T)
     if not need > C.slack(C.radii(T), T):
         raise lost(P, C, T)
-    return C.force_for_length(need, C.radii(T))
+    return C.force_for_length(need, C.radii(T), rel)
 
 
 def series_heat(F: float, P: dict, T: np.ndarray, C: Constants | None = None):
@@ -440,7 +442,7 @@ def _in_force(P: dict, C: Constants, tol: float, T: np.ndarray, max_iter: int):
         return (half_sum(C.overlaps(F, R_star)) - C.need(T)) / (2 * P["ell"]), Q, T
 
     try:
-        F = force_at_temperatures(T, P, C)
+        F = force_at_temperatures(T, P, C, rel=1e-3)  # a start: the search below resolves F
     except ContactLost:
         return None
     evals = 0

@@ -123,14 +123,17 @@ class ThorntonNing(ContactLaw):
         return _where(b.loading(gamma), math.pi * b.p_y * b.R + 0 * gamma, elastic)
 
     def overlap(self, F, c: ContactConstants):
-        b = _Branches(c)
+        return self._overlap(F, _Branches(c))
+
+    @staticmethod
+    def _overlap(F, b: _Branches):
         line = b.g_y + (F - b.F_y) / (math.pi * b.p_y * b.R)
         elastic = b.g_p + (3 * laws.positive_part(F) / (4 * b.E * laws.sqrt(b.R_p))) ** (2.0 / 3.0)
         return _where(F >= b.F_G, line, elastic)
 
     def radius_from_force(self, F, c: ContactConstants):
-        b = _Branches(c)
-        return _where(F >= b.F_G, laws.sqrt(b.R * _clamped(self.overlap(F, c))),
+        b = _Branches(c)  # once: the march asks for the radii at every pass
+        return _where(F >= b.F_G, laws.sqrt(b.R * _clamped(self._overlap(F, b))),
                       laws.cbrt(3 * F * b.R_p / (4 * b.E)))
 
     def update_history(self, gamma, c: ContactConstants) -> dict:
