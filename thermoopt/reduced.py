@@ -277,7 +277,8 @@ def solve(P: dict, tol: float, max_iter: int = 100, T0: np.ndarray | None = None
     """(F, Q, T, iterations) of the coupled chain.
 
     Broyden's method on (log F, Q) with a finite-difference first Jacobian
-    (refreshed when progress stalls) and backtracking; F > 0 by construction,
+    (refreshed when progress stalls) and backtracking (under a law with history,
+    first the search in log F alone, ``_in_force``); F > 0 by construction,
     so the open-chain false root cannot be reached. Raises ContactLost where
     no closed load path exists. ``FQ0``: a starting (F (N), Q (W)).
     """
