@@ -28,6 +28,11 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 
+try:  # nested dissection for the LU of large systems; without it SuperLU's minimum degree orders them
+    import pymetis
+except ImportError:  # pragma: no cover - pymetis is a dependency; kept optional for minimal installs
+    pymetis = None
+
 try:  # the multigrid preconditioner of large systems; without it every system goes to SuperLU
     import pyamg
 except ImportError:  # pragma: no cover - pyamg is a dependency; kept optional for minimal installs
@@ -43,6 +48,8 @@ REBUILD_AFTER = 25
 #: A diagonal pivot is kept while it is at least this fraction of its column's largest entry (SuperLU's
 #: symmetric mode; 0.01 costs no accuracy on the packings' matrices, 0.1 adds 10-20 % fill).
 PIVOT_THRESHOLD = 0.01
+#: Systems from this many unknowns are ordered by nested dissection (below it minimum degree is as good).
+NESTED_DISSECTION_MIN = 2_000
 #: Backward error (relative to |A| |x| + |b|) above which a symmetric-mode factor is redone with partial pivoting.
 BACKWARD_ERROR = 1e-10
 #: GMRES restart cycles (of 60) before the exact solve takes over. Where multigrid suits the matrix GMRES
@@ -61,34 +68,50 @@ class Factor:
 
     The packing's matrices are structurally symmetric and nearly so in value
     (the coupling of positions and temperatures is the only asymmetric part),
-    so SuperLU runs in its symmetric mode: one fill-reducing ordering of
-    A + A^T applied to rows and columns alike, and the diagonal taken as the
-    pivot unless it is below ``PIVOT_THRESHOLD`` of its column. SuperLU's
-    default (partial pivoting by columns) destroys that ordering: 1,000
-    spheres (3,964 unknowns), 2.6 times the fill and 5 times the time
-    (0.43 s against 0.08 s). Each solve checks its own residual; a
-    factor whose weak pivots cost accuracy is redone with partial pivoting.
+    so SuperLU runs in its symmetric mode: one fill-reducing ordering applied
+    to rows and columns alike, and the diagonal taken as the pivot unless it
+    is below ``PIVOT_THRESHOLD`` of its column. SuperLU's default (partial
+    pivoting by columns) destroys that ordering: 1,000 spheres (3,964
+    unknowns), 2.6 times the fill and 5 times the time (0.43 s against
+    0.08 s). The ordering is METIS's nested dissection of the graph of
+    A + A^T (pymetis) from ``NESTED_DISSECTION_MIN`` unknowns, else SuperLU's
+    minimum degree: a 3-D contact network is a mesh, where nested dissection
+    is the ordering of least fill (10,000 random spheres, 40,000 unknowns:
+    51 million factor entries against 81 million, 20 s against 72 s). Each
+    solve checks its own backward error; a factor whose weak pivots cost
+    accuracy is redone with partial pivoting.
     """
 
     def __init__(self, A: sp.spmatrix):
         self._A = sp.csc_matrix(A)
         self._size = float(np.abs(self._A.data).max()) if self._A.nnz else 0.0
+        self._perm = _nested_dissection(self._A)
         self._lu = self._factor(PIVOT_THRESHOLD)
         self._partial = False
 
     def _factor(self, threshold: float):
+        symmetric = threshold < 1.0
+        A, spec = self._A, "MMD_AT_PLUS_A"
+        if symmetric and self._perm is not None:
+            A, spec = self._A[self._perm][:, self._perm].tocsc(), "NATURAL"
         try:
-            return spla.splu(self._A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=threshold,
-                             options={"SymmetricMode": threshold < 1.0})
+            return spla.splu(A, permc_spec=spec, diag_pivot_thresh=threshold, options={"SymmetricMode": symmetric})
         except RuntimeError as exc:  # "Factor is exactly singular"
             raise SingularMatrix(str(exc)) from None
 
+    def _solve(self, b: np.ndarray) -> np.ndarray:
+        if self._partial or self._perm is None:
+            return self._lu.solve(b)
+        x = np.empty_like(b)
+        x[self._perm] = self._lu.solve(b[self._perm])
+        return x
+
     def solve(self, b: np.ndarray) -> np.ndarray:
         b = np.asarray(b, dtype=float)
-        x = self._lu.solve(b)
+        x = self._solve(b)
         if not self._partial and not self._accurate(x, b):
             self._lu, self._partial = self._factor(1.0), True
-            x = self._lu.solve(b)
+            x = self._solve(b)
         if not np.all(np.isfinite(x)):
             raise SingularMatrix("the sparse solve returned non-finite values")
         return x
@@ -98,6 +121,21 @@ class Factor:
             return False
         scale = self._size * float(np.abs(x).max()) + float(np.abs(b).max())
         return float(np.abs(self._A @ x - b).max()) <= BACKWARD_ERROR * scale
+
+
+def _nested_dissection(A: sp.csc_matrix) -> np.ndarray | None:
+    """METIS's fill-reducing permutation of the graph of A + A^T, or None (small, or no pymetis)."""
+    if pymetis is None or A.shape[0] < NESTED_DISSECTION_MIN:
+        return None
+    S = sp.csr_matrix((np.ones(A.nnz), A.indices, A.indptr), shape=A.shape)  # the pattern (of A^T: same graph)
+    S = (S + S.T).tocsr()
+    S.setdiag(0)
+    S.eliminate_zeros()
+    if hasattr(pymetis, "CSRAdjacency"):  # pymetis 2025 and later; the keywords below are deprecated there
+        perm, _ = pymetis.nested_dissection(pymetis.CSRAdjacency(S.indptr, S.indices))
+    else:  # pragma: no cover - older pymetis
+        perm, _ = pymetis.nested_dissection(xadj=S.indptr, adjncy=S.indices)
+    return np.asarray(perm, dtype=np.int64)
 
 
 def factorize(A: sp.spmatrix) -> Factor:

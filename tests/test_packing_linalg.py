@@ -1,0 +1,89 @@
+"""The packing solver's linear algebra (``thermoopt.packing.linalg``): the symmetric-mode LU with either
+ordering, its fallback to partial pivoting, the shift-invert eigenvalue and the direct route once multigrid
+has failed. Each result is compared with an answer computed another way."""
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from thermoopt.packing import files, linalg
+from thermoopt.packing import network as nw
+from thermoopt.packing import solver as sv
+from thermoopt.packing.scene import PackingScene
+
+DATA = pathlib.Path(__file__).parent / "data"
+LOAD = {"strain": 0.005, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e6}
+
+
+@pytest.fixture(scope="module")
+def newton_matrix():
+    """The (positive) coupled Newton matrix of 200 random spheres at the affine start: 800 unknowns,
+    non-symmetric where positions and temperatures couple."""
+    m = sv.build_model(PackingScene.from_packing(files.read(DATA / "random_200.csv"), LOAD))
+    x, T = sv.start_state(m)
+    active = np.ones(m.n, bool)
+    sys = sv._System(m, nw.search(m, x, T, sv.search_margin(m), active), active, x, T, "coupled")
+    _, ev = sys.residual(np.zeros(sys.size), derivatives=True)
+    J = sys.jacobian(ev)
+    A = sp.csc_matrix(-(J - 1e-9 * float(np.abs(J.diagonal()).max()) * sp.identity(J.shape[0])))
+    assert abs(A - A.T).max() > 0  # the coupling makes it non-symmetric
+    b = np.random.default_rng(1).standard_normal(A.shape[0])
+    return A, b, spla.spsolve(A, b)
+
+
+@pytest.mark.parametrize("ordering", ["minimum degree", "nested dissection"])
+def test_the_symmetric_mode_lu_solves_the_newton_system(newton_matrix, monkeypatch, ordering):
+    A, b, reference = newton_matrix
+    if ordering == "nested dissection":
+        pytest.importorskip("pymetis")
+        monkeypatch.setattr(linalg, "NESTED_DISSECTION_MIN", 0)
+    else:
+        monkeypatch.setattr(linalg, "NESTED_DISSECTION_MIN", 10 ** 9)
+    f = linalg.factorize(A)
+    assert (f._perm is not None) == (ordering == "nested dissection")
+    x = f.solve(b)
+    assert not f._partial  # the diagonal pivots were accurate enough
+    assert np.abs(x - reference).max() <= 1e-9 * np.abs(reference).max()
+    x2 = f.solve(2 * b)  # the factor is reused
+    assert np.abs(x2 - 2 * reference).max() <= 1e-9 * np.abs(reference).max()
+
+
+def test_an_inaccurate_factor_is_redone_with_partial_pivoting(newton_matrix, monkeypatch):
+    A, b, reference = newton_matrix
+    monkeypatch.setattr(linalg, "BACKWARD_ERROR", 0.0)  # no backward error is small enough: force the fallback
+    f = linalg.factorize(A)
+    x = f.solve(b)
+    assert f._partial
+    assert np.abs(x - reference).max() <= 1e-9 * np.abs(reference).max()
+
+
+def test_a_singular_matrix_is_reported():
+    A = sp.csc_matrix(np.array([[1.0, 2.0], [2.0, 4.0]]))
+    with pytest.raises(linalg.SingularMatrix):
+        linalg.factorize(A).solve(np.ones(2))
+
+
+def test_the_lowest_eigenvalue_by_shift_invert_matches_the_closed_form():
+    # the 1-D Dirichlet Laplacian has eigenvalues 2 - 2 cos(k pi / (n + 1)); shifted down by 0.5 its lowest is
+    # negative, below a cluster of others: the shift-invert must find exactly that one
+    n = 400
+    K = sp.diags([-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csc") - 0.5 * sp.identity(n)
+    lam, v = linalg.lowest_eigenvalue(K, shift=1.0)
+    assert lam == pytest.approx(2 - 2 * np.cos(np.pi / (n + 1)) - 0.5, abs=1e-9)
+    assert np.abs(K @ v - lam * v).max() <= 1e-7 * np.abs(v).max()
+
+
+def test_once_multigrid_has_failed_the_later_solves_go_direct(newton_matrix, monkeypatch):
+    A, b, reference = newton_matrix
+    monkeypatch.setattr(linalg, "DIRECT_MAX", 10)  # 800 unknowns: the Krylov route first
+    calls = []
+    real = linalg.factorize
+    monkeypatch.setattr(linalg, "factorize", lambda M: calls.append(M.shape) or real(M))
+    cache = {"direct": True}  # as a failed fresh preconditioner leaves it
+    x = linalg.solve(A, b, cache=cache)
+    assert calls == [A.shape]
+    assert np.abs(x - reference).max() <= 1e-9 * np.abs(reference).max()
