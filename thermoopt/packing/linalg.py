@@ -22,11 +22,19 @@ functions and nothing else (docs/engine.md).
 """
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+
+try:  # the number of BLAS threads, held at one around vector work (``one_blas_thread``)
+    from threadpoolctl import ThreadpoolController
+    _THREADS = ThreadpoolController()
+except ImportError:  # pragma: no cover - threadpoolctl is a dependency; kept optional for minimal installs
+    _THREADS = None
 
 try:  # nested dissection for the LU of large systems; without it SuperLU's minimum degree orders them
     import pymetis
@@ -57,6 +65,23 @@ BACKWARD_ERROR = 1e-10
 #: whose stiffness has many soft modes) more cycles only delay the LU (1,000 spheres: 10 s of failing
 #: GMRES with 8 cycles and a second, rebuilt preconditioner, against 1 s of LU).
 GMRES_CYCLES = 3
+
+
+def one_blas_thread():
+    """A context in which BLAS runs on one thread.
+
+    The iterative parts of the solver (the trust region and its Lanczos
+    subproblem, Krylov solves, ARPACK) make many dot products and axpys on
+    vectors of 10^4 to 10^5 entries, between other work; threaded OpenBLAS
+    wakes its workers for each, and on a loaded machine that wake-up costs
+    more than the product: a dot of 30,000 entries took 17 ms threaded and
+    6 us on one thread (2 cores, load 5), which made the trust region's own
+    bookkeeping half the minimisation time of 10,000 spheres. The sparse LU,
+    whose dense supernode products do gain from threads, runs outside it.
+    """
+    if _THREADS is None:  # pragma: no cover
+        return contextlib.nullcontext()
+    return _THREADS.limit(limits=1, user_api="blas")
 
 
 class SingularMatrix(ArithmeticError):
@@ -161,7 +186,9 @@ def lowest_eigenvalue(K: sp.spmatrix, shift: float) -> tuple[float, np.ndarray]:
     # shift-invert through our own factor: scipy's would factorise K + shift I with partial pivoting (5x slower)
     inverse = factorize(sp.csc_matrix(K) + shift * sp.identity(n, format="csc"))
     OPinv = spla.LinearOperator((n, n), matvec=inverse.solve, dtype=float)
-    w, v = spla.eigsh(sp.csc_matrix(K), k=1, sigma=-shift, which="LM", tol=1e-8, maxiter=2000, v0=v0, OPinv=OPinv)
+    with one_blas_thread():
+        w, v = spla.eigsh(sp.csc_matrix(K), k=1, sigma=-shift, which="LM", tol=1e-8, maxiter=2000, v0=v0,
+                          OPinv=OPinv)
     return float(w[0]), v[:, 0]
 
 
@@ -197,11 +224,12 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
             cache["M"], cache["shape"] = _preconditioner(A, split, dim), A.shape
         count = [0]
         tick = lambda *_: count.__setitem__(0, count[0] + 1)
-        if symmetric:
-            x, info = spla.cg(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, maxiter=500, callback=tick)
-        else:
-            x, info = spla.gmres(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, restart=60, maxiter=GMRES_CYCLES,
-                                 callback=tick, callback_type="pr_norm")
+        with one_blas_thread():
+            if symmetric:
+                x, info = spla.cg(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, maxiter=500, callback=tick)
+            else:
+                x, info = spla.gmres(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, restart=60,
+                                     maxiter=GMRES_CYCLES, callback=tick, callback_type="pr_norm")
         if info == 0 and np.all(np.isfinite(x)):
             if count[0] > REBUILD_AFTER:  # the matrix has drifted from the preconditioner's: rebuild next time
                 cache["M"] = None

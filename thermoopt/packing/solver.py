@@ -384,7 +384,7 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
     widest = 0.5 * reach / model.ell * math.sqrt(max(len(moving), 1))
     # the subproblem solver can overflow on a nearly singular Hessian: that trial is non-finite, ``fun``
     # rejects it and the region shrinks, so numpy's warning about it is noise
-    with np.errstate(over="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"), linalg.one_blas_thread():
         res = minimize(fun, np.zeros(first.size), jac=True, hessp=hessp, method=MINIMISER,
                        options={"gtol": gtol, "maxiter": budget, "initial_trust_radius": min(1.0, 0.25 * widest),
                                 "max_trust_radius": widest})
