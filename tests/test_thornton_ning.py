@@ -284,6 +284,25 @@ def test_parameters_for_the_elastic_range_are_the_hertz_scenes():
     assert set(mp) == set(mq) and all(np.array_equal(mp[k], mq[k]) for k in mq)
 
 
+def test_fields_at_reads_the_cached_constants_or_the_tables():
+    """``chain.fields_at``: a constant p_y comes from the parameters' cached material constants (the very
+    arrays); a tabulated one is taken at each particle's temperature, as ``contact_fields`` gives it."""
+    from thermoopt import chain
+    from thermoopt.model import scene_parameters
+
+    data = _elastic_tn(6)
+    P = scene_parameters(Scene.from_dict({**data, "model": {"contact": "thornton-ning"}}))
+    T = np.linspace(300.0, 500.0, 6)
+    assert chain.fields_at(P, T)["p_y"] is chain.material_constants(P)["p_y"]
+    np.testing.assert_array_equal(chain.fields_at(P, T)["p_y"], chain.contact_fields(P, LAW)["p_y"])
+    mat = dict(data["chain"]["material"], p_y=[[250.0, 6e10], [900.0, 2e10]])
+    Pt = scene_parameters(Scene.from_dict({**data, "chain": dict(data["chain"], material=mat),
+                                           "model": {"contact": "thornton-ning", "properties": "temperature"}}))
+    want = chain.contact_fields(chain.at_temperature(Pt, T), LAW)["p_y"]
+    np.testing.assert_array_equal(chain.fields_at(Pt, T)["p_y"], want)
+    assert want[0] > want[-1]  # p_y falls with temperature: the hot wall contact is the softer
+
+
 ELASTIC_PATH = [{"t_hot": 450.0}, {"strain": 0.0035}, {"t_hot": 520.0, "strain": 0.0042}]
 
 

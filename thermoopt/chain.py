@@ -182,6 +182,15 @@ def contact_fields(P, law) -> dict:
     return out
 
 
+def fields_at(P, T) -> dict:
+    """The per-contact values of P's law's material fields (``contact_fields``) at particle temperatures
+    ``T`` (K): the cached ``material_constants`` of P where every property is constant (they hold the
+    fields, computed once per parameter set), else computed at each particle's temperature."""
+    if not P.get("tables"):
+        return material_constants(P)
+    return contact_fields(at_temperature(P, T), law_of(P))
+
+
 def half_sum(g):
     """Total overlap (m) with the two wall overlaps counted half: the length the chain gives up
     (a wall moves by d while the sphere-ghost overlap changes by 2 d). Axis 0 is the contacts;

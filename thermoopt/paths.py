@@ -286,17 +286,17 @@ class _Follower:
             return None
         ce = v.contacts
         # the law's constants at this state: E*, R* as the elastic law had them, its fields (at each
-        # particle's temperature where tabulated) and the history in P
-        fields = chain.contact_fields(chain.at_temperature(P, a.T), self.law)
-        c = chain.law_constants(P, fields, ce["E_star"], ce["R_star"])
-        if not np.all(self.law.in_elastic_range(ce["gamma"], c)):
+        # particle's temperature where tabulated; else the parameters' cached ones) and the history in P
+        c = chain.law_constants(P, chain.fields_at(P, a.T), ce["E_star"], ce["R_star"])
+        if not self.law.in_elastic_range(ce["gamma"], c).all():
             return None
         # In its elastic range the law's force, radius, energy and open test are the elastic law's bit for
         # bit, so the elastic verdict is this law's verdict of the same state: only the law's constants (which
         # the history update and the yield report read) are this law's. No second verification is needed.
-        verdict = dataclasses.replace(v, contacts=dict(ce, law_constants=c))
-        a.verified = verdict
-        return _State(lam, P, a, verdict, verdict.contacts)
+        # The attempt and its contact state are this solve's own: the constants are put in place.
+        ce["law_constants"] = c
+        a.verified = v
+        return _State(lam, P, a, v, ce)
 
     def elastic_scene(self):
         """(scene, parameters) of this scene under its law's elastic range, made once per scene object.
