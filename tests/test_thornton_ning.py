@@ -343,3 +343,68 @@ def test_a_path_that_yields_after_elastic_entries_leaves_the_elastic_route():
     tn = thermoopt.solve(Scene.from_dict({**data, "model": {"contact": "thornton-ning"}}))
     assert tn.path[0]["force"] == pytest.approx(hz.path[0]["force"], rel=1e-10) and tn.path[0]["dissipated"] == 0
     assert tn.path[1]["dissipated"] > 0 and tn.force < 0.99 * hz.force
+
+
+def test_elastic_force_limit_is_the_elastic_range_in_force():
+    """Below ``elastic_force_limit`` Hertz's overlap is in the elastic range, just above it is not; a set
+    contact has none; the limit does not fall as R* grows (``paths._Follower.step_elastic`` relies on both)."""
+    hz = contacts.get("hertz")
+    F_y = float(LAW.elastic_force_limit(c_of()))
+    assert F_y == pytest.approx(tn.yield_force(E, R, PY), rel=1e-15)
+    assert np.all(LAW.in_elastic_range(hz.overlap(np.array([1e-6, 0.5, 0.999999]) * F_y, c_of()), c_of()))
+    assert not np.any(LAW.in_elastic_range(hz.overlap(1.000001 * F_y, c_of()), c_of()))
+    assert LAW.elastic_force_limit(c_of(1.01 * tn.yield_overlap(E, R, PY))) == 0
+    radii = np.linspace(0.5, 2.0, 7) * R
+    for gm in (0.0, 0.9 * tn.yield_overlap(E, R, PY)):
+        assert np.all(np.diff(LAW.elastic_force_limit(c_of(gm, R_star=radii))) >= 0)
+    assert np.all(hz.elastic_force_limit(c_of()) == 0)  # a law without an elastic range: never
+
+
+def test_step_bound_holds_the_elastic_states_of_a_leg():
+    """The force bound of a leg's envelope (``step_elastic``'s proof) lies above the Hertz force at loads along
+    the leg, and the test declines a leg whose end yields."""
+    from thermoopt import existence
+    from thermoopt.model import scene_parameters
+    from thermoopt.solve import _options
+
+    data = _elastic_tn(12)
+    scene = Scene.from_dict({**data, "model": {"contact": "thornton-ning"}})
+    f = paths._Follower(scene, scene_parameters(scene), _options(scene, {}))
+    a, b = (0.004, 300.0, 500.0), (0.0042, 300.0, 520.0)
+    _, P_el = f.elastic_scene()
+    bound = existence.force_bound(dict(P_el, strain=0.0042, t_cold=300.0, t_hot=520.0), 0.0042)
+    for lam in (0.0, 0.3, 0.7, 1.0):
+        load = tuple(x + lam * (y - x) for x, y in zip(a, b))
+        hz = thermoopt.solve(Scene.from_dict(data).replace(**dict(zip(("load.strain", "load.t_cold", "load.t_hot"),
+                                                                        load))))
+        assert hz.force < bound
+    assert f.step_elastic(a, b)
+    assert not f.step_elastic(a, (0.9, 300.0, 520.0))  # far past yield at the end
+    soft_data = dict(data, chain=dict(data["chain"], material=dict(data["chain"]["material"], p_y=1e9)))
+    soft = Scene.from_dict({**soft_data, "model": {"contact": "thornton-ning"}})
+    assert not paths._Follower(soft, scene_parameters(soft), _options(soft, {})).step_elastic(a, b)
+
+
+@pytest.mark.parametrize("n", [12, 500])
+def test_elastic_tn_path_takes_hertz_sampling(n, monkeypatch):
+    """A TN path whose steps provably stay elastic solves one state per entry, as Hertz's does, and every
+    entry and the final state are bit for bit those of the sampled route (interior samples checked)."""
+    data = _elastic_tn(n)
+    data["load"] = dict(data["load"], path=ELASTIC_PATH)
+    states = []
+    solve_at = paths._Follower.solve_at
+    monkeypatch.setattr(paths._Follower, "solve_at", lambda self, *a, **k: states.append(a) or solve_at(self, *a, **k))
+    hz = thermoopt.solve(Scene.from_dict(data))
+    n_hertz, states[:] = len(states), []
+    scene = {**data, "model": {"contact": "thornton-ning"}}
+    fast = thermoopt.solve(Scene.from_dict(scene))
+    # Hertz: the [load] state and every entry; TN: the same, its [load] state by ``elastic_first_load``
+    assert len(states) + 1 == n_hertz == len(ELASTIC_PATH) + 1
+    monkeypatch.setattr(paths._Follower, "step_elastic", lambda self, a, b: False)
+    states[:] = []
+    sampled = thermoopt.solve(Scene.from_dict(scene))
+    assert len(states) == 3 * len(ELASTIC_PATH)  # each step's end and its two interior samples
+    assert fast.path == sampled.path and all(e["steps"] == 1 and e["turns"] == 0 for e in fast.path)
+    assert all(np.array_equal(x, y) for x, y in zip(fast.state, sampled.state))
+    assert fast.force == sampled.force and fast.heat == sampled.heat
+    assert [e["force"] for e in fast.path] == pytest.approx([e["force"] for e in hz.path], rel=1e-10)

@@ -36,7 +36,12 @@ then verified under the law itself; so an elastic scene costs about what it
 costs under the elastic law. So is every later state (a step's end or an
 interior sample) while no contact has yielded: where the elastic law's state
 at that load keeps every contact in the law's elastic range with the history
-so far, it is this law's state; else the law itself is solved there.
+so far, it is this law's state; else the law itself is solved there. A step
+every state of which is provably in the elastic range (``step_elastic``: a
+force bound of the step's load envelope below each contact's
+``ContactLaw.elastic_force_limit``) is not sampled inside: there the law has no
+history to get wrong, so a path that stays elastic solves one state per entry,
+as under the elastic law.
 """
 from __future__ import annotations
 
@@ -46,7 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import chain, contacts, methods, reduced
+from . import chain, contacts, existence, methods, reduced
 from .errors import ContactLost, ConvergenceError, NoEquilibrium
 from .verify import Status, Verdict, check, contact_name
 
@@ -366,6 +371,8 @@ class _Follower:
                 end = self.solve_at(at(end_lam), end_lam, guess, direct=loose is not None and self.nearly_loose(F0))
                 if i == 0 and lam == 0.0 and end_lam == 1.0 and not self.yielded_anywhere(end):
                     samples = []  # the elastic first load: path-independent (module docstring)
+                elif self.step_elastic(at(lam), at(end_lam)):
+                    samples = []  # no state of the step can yield: the elastic law's sampling (its end)
                 else:
                     samples = self.samples(at, lam, end_lam, end)
             except NoEquilibrium as exc:
@@ -417,6 +424,32 @@ class _Follower:
             else:
                 lo = mid
         return hi
+
+    def step_elastic(self, a: tuple, b: tuple) -> bool:
+        """True if every state on the straight step from load ``a`` to load ``b`` is provably in the law's
+        elastic range with the history so far. There the law is its elastic range's law, which has no
+        history, so no contact can turn inside the step and its end alone is the answer, as for an elastic
+        law (the interior samples would only be compared with it: skipping them changes no state or history).
+
+        The proof, for constant properties (else False: the step is sampled): at every load of the step the
+        particles lie between the lowest and the highest wall temperature of its two ends (steady conduction)
+        and the strain is at most the larger end's, so ``existence.force_bound`` of that envelope bounds the
+        chain force of every equilibrium of the elastic law on the step; the law's ``elastic_force_limit`` at
+        the smallest radii the particles can have there (it does not fall as R* grows) must exceed it at
+        every contact.
+        """
+        law, P = self.law, self.P0
+        if law.elastic_range is None or P.get("tables") or not self.history_elastic():
+            return False
+        t_lo, t_hi = min(a[1], a[2], b[1], b[2]), max(a[1], a[2], b[1], b[2])
+        s_max = max(a[0], b[0])
+        _, P_el = self.elastic_scene()
+        F_top = existence.force_bound(dict(P_el, strain=s_max, t_cold=t_lo, t_hot=t_hi), s_max)
+        growth = P["radius"] * P["alpha"]
+        R_small = P["radius"] + np.minimum(growth * (t_lo - P["t_ref"]), growth * (t_hi - P["t_ref"]))
+        mc = chain.material_constants(P)
+        c = chain.law_constants(dict(P, **self.history), mc, mc["E_star"], chain.effective_radii(R_small))
+        return bool(np.all(F_top < law.elastic_force_limit(c)))
 
     def samples(self, at, lam: float, end_lam: float, end: _State) -> list[_State]:
         """Frozen-history states inside the step: its midpoint and just before its end."""

@@ -108,6 +108,13 @@ class ContactLaw:
         as it found it. Never, for a law without an elastic range (numpy only: a routing test)."""
         return 0 * gamma > 0
 
+    def elastic_force_limit(self, c: ContactConstants):
+        """The force (N) below which a contact with the history in ``c`` is in the elastic range: the
+        ``elastic_range`` law's overlap carrying any smaller force passes ``in_elastic_range``. It does not
+        fall as the contact's R* grows (``paths`` bounds a load leg with it at the smallest and largest
+        radii it can have). 0 for a law without an elastic range (numpy only: a routing test)."""
+        return 0 * c["R_star"]
+
     def pair_value(self, field: str, left, right):
         """A material field (one of ``material_fields``) of a contact of two materials with these values.
 

@@ -164,6 +164,12 @@ class ThorntonNing(ContactLaw):
         g_y = yield_overlap(c["E_star"], c["R_star"], c["p_y"])
         return (gamma < g_y) & (c["gamma_max"] <= g_y)
 
+    def elastic_force_limit(self, c: ContactConstants):
+        """F_y where the contact has not yielded (gamma_max <= gamma_y; Hertz's overlap at a smaller force
+        lies below gamma_y), 0 where it has. F_y grows as R*^2."""
+        g_y = yield_overlap(c["E_star"], c["R_star"], c["p_y"])
+        return np.where(c["gamma_max"] <= g_y, yield_force(c["E_star"], c["R_star"], c["p_y"]), 0.0)
+
     def yielded(self, gamma, c: ContactConstants):
         """True where a contact at overlap ``gamma`` has passed its yield overlap."""
         return gamma > yield_overlap(c["E_star"], c["R_star"], c["p_y"])
