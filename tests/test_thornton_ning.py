@@ -371,7 +371,7 @@ def test_step_bound_holds_the_elastic_states_of_a_leg():
     scene = Scene.from_dict({**data, "model": {"contact": "thornton-ning"}})
     f = paths._Follower(scene, scene_parameters(scene), _options(scene, {}))
     a, b = (0.004, 300.0, 500.0), (0.0042, 300.0, 520.0)
-    _, P_el = f.elastic_scene()
+    P_el = f.elastic_scene()[1]
     bound = existence.force_bound(dict(P_el, strain=0.0042, t_cold=300.0, t_hot=520.0), 0.0042)
     for lam in (0.0, 0.3, 0.7, 1.0):
         load = tuple(x + lam * (y - x) for x, y in zip(a, b))
@@ -408,3 +408,18 @@ def test_elastic_tn_path_takes_hertz_sampling(n, monkeypatch):
     assert all(np.array_equal(x, y) for x, y in zip(fast.state, sampled.state))
     assert fast.force == sampled.force and fast.heat == sampled.heat
     assert [e["force"] for e in fast.path] == pytest.approx([e["force"] for e in hz.path], rel=1e-10)
+
+
+@pytest.mark.parametrize("path", [(), ({"t_hot": 450.0},)])
+def test_elastic_route_gives_no_stale_answer_after_arrays_are_unfrozen_by_hand(path):
+    """The elastic route's derived scene, parameters and fields are kept for the scene's own cached
+    parameters only: radii changed in place by hand give the answer of a scene made with them."""
+    data = _elastic_tn(8)
+    data["load"] = dict(data["load"], path=list(path))
+    scene = Scene.from_dict({**data, "model": {"contact": "thornton-ning"}})
+    thermoopt.solve(scene)
+    owner = scene.radius.base  # the private copy: only reachable on purpose
+    owner.setflags(write=True)
+    owner *= 2
+    fresh = Scene.from_dict({**data, "chain": dict(data["chain"], radius=2e-3), "model": {"contact": "thornton-ning"}})
+    assert thermoopt.solve(scene).force == pytest.approx(thermoopt.solve(fresh).force, rel=1e-9)

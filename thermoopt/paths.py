@@ -274,7 +274,7 @@ class _Follower:
         route; a sample that does yield is then solved under the law itself (its turn is located as ever)."""
         if self.law.elastic_range is None:
             return None
-        el, P_el = self.elastic_scene()
+        el, P_el, fields = self.elastic_scene()
         if load != (self.scene.strain, self.scene.t_cold, self.scene.t_hot):
             P_el = dict(P_el, **dict(zip(KEYS, load)))  # as ``params``: the scene's, at another load
         try:
@@ -291,8 +291,9 @@ class _Follower:
             return None
         ce = v.contacts
         # the law's constants at this state: E*, R* as the elastic law had them, its fields (at each
-        # particle's temperature where tabulated; else the parameters' cached ones) and the history in P
-        c = chain.law_constants(P, chain.fields_at(P, a.T), ce["E_star"], ce["R_star"])
+        # particle's temperature where tabulated; else the scene's, kept with its elastic parameters) and
+        # the history in P
+        c = chain.law_constants(P, fields or chain.fields_at(P, a.T), ce["E_star"], ce["R_star"])
         if not self.law.in_elastic_range(ce["gamma"], c).all():
             return None
         # In its elastic range the law's force, radius, energy and open test are the elastic law's bit for
@@ -304,26 +305,31 @@ class _Follower:
         return _State(lam, P, a, v, ce)
 
     def elastic_scene(self):
-        """(scene, parameters) of this scene under its law's elastic range, made once per scene object.
+        """(scene, parameters) of this scene under its law's elastic range, and the law's per-contact
+        material fields where they do not depend on temperature (else None), made once per scene object.
 
         Both are derived, not rebuilt (rebuilding cost a third of a short chain's solve):
         ``dataclasses.replace`` of the frozen Scene skips the re-validation of ``Scene.replace``, and
         ``chain.for_law`` drops the law's fields and history from the parameters and shares their
         material constants. The copy only goes to ``methods.run``, which reads ``contact`` (through
-        ``model_of``) and the arrays; its path is dropped (the first load is one state).
+        ``model_of``) and the arrays; its path is dropped (the first load is one state). They are kept
+        on the scene for its own cached parameters only (``scene_parameters``: a scene whose arrays were
+        unfrozen by hand gets new parameters at every solve, and so new copies here).
         """
         sc = self.scene
         cached = sc.__dict__.get("_elastic_range")
-        if cached is None:
+        if cached is None or cached[3] is not self.P0:
             law = contacts.get(self.law.elastic_range)
             el = dataclasses.replace(sc, contact=law.name, load_path=())
             P_el = chain.for_law(self.P0, law, chain.force_scale(sc, law))
             # the copy's own cached parameters (as ``scene_parameters`` keeps them), so that its parameter
             # vector is flattened once, not at every solve
             object.__setattr__(el, "_parameters", P_el)
-            cached = (el, P_el)
-            object.__setattr__(sc, "_elastic_range", cached)
-        return cached
+            fields = None if self.P0.get("tables") else chain.fields_at(self.P0, None)
+            cached = (el, P_el, fields, self.P0)
+            if self.P0 is sc.__dict__.get("_parameters"):
+                object.__setattr__(sc, "_elastic_range", cached)
+        return cached[:3]
 
     def entry_begin(self, i: int, load: tuple) -> None:
         self.entries.append(PathEntry(index=i, strain=load[0], t_cold=load[1], t_hot=load[2]))
@@ -443,7 +449,7 @@ class _Follower:
             return False
         t_lo, t_hi = min(a[1], a[2], b[1], b[2]), max(a[1], a[2], b[1], b[2])
         s_max = max(a[0], b[0])
-        _, P_el = self.elastic_scene()
+        P_el = self.elastic_scene()[1]
         F_top = existence.force_bound(dict(P_el, strain=s_max, t_cold=t_lo, t_hot=t_hi), s_max)
         growth = P["radius"] * P["alpha"]
         R_small = P["radius"] + np.minimum(growth * (t_lo - P["t_ref"]), growth * (t_hi - P["t_ref"]))
