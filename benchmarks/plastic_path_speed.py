@@ -7,7 +7,9 @@ made. ``--against SRC``: also run the same cases with the package at SRC (e.g. a
 subprocesses interleaved with this tree's, so that both see the same machine load; prints medians per
 state and the ratio, with the load average. Each run has a time limit (``--limit``, s). Then a path that
 stays below yield (p_y high), timed under Hertz and Thornton-Ning side by side at N = 10 and 1000 (medians
-of 7), in each tree.
+of 7, with the frozen-history states each solves), and the same scene without its path (one solve of the
+same scene object, timed over many, medians of 15 interleaved rounds), in each tree; ``--elastic-only``
+skips the plastic cycles.
 """
 from __future__ import annotations
 
@@ -56,20 +58,42 @@ def worker(strain: float, dT: float) -> dict:
     return {"states": states, "total": total, "outcome": outcome, "package": str(Path(thermoopt.__file__).parent)}
 
 
-def elastic_paths(repeat: int = 7) -> dict:
-    """Median seconds of a path that stays below yield, under Hertz and Thornton-Ning (p_y high), at N = 10
-    and 1000, interleaved in this process: {"N=10": (hertz, thornton-ning), ...}."""
+def _elastic_scenes(n: int, path: bool) -> list:
+    """The scene below yield (p_y = 50 GPa) under Hertz and under Thornton-Ning, with or without its path."""
     import thermoopt
 
+    load = {"strain": 0.004, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e7}
+    if path:
+        load["path"] = [{"t_hot": 450.0}, {"strain": 0.0035}, {"t_hot": 520.0, "strain": 0.0042}]
+    data = {"chain": {"n": n, "radius": 1e-3,
+                      "material": {"E": 193e9, "nu": 0.29, "k": 16.2, "alpha": 17.3e-6, "p_y": 5e10}},
+            "load": load}
+    return [thermoopt.Scene.from_dict(dict(data, model={"contact": law})) for law in ("hertz", "thornton-ning")]
+
+
+def elastic_paths(repeat: int = 7) -> dict:
+    """Median seconds of a path that stays below yield, under Hertz and Thornton-Ning (p_y high), at N = 10
+    and 1000, interleaved in this process, and the frozen-history states each solve took (``_Follower.solve_at``
+    and the first load's elastic route): {"N=10": (hertz, thornton-ning, states hertz, states tn), ...}."""
+    import thermoopt
+    from thermoopt import paths
+
+    states = [0]
+    for name in ("solve_at", "elastic_first_load"):
+        if hasattr(paths._Follower, name):
+            def counted(self, *a, _f=getattr(paths._Follower, name), **k):
+                states[0] += 1
+                return _f(self, *a, **k)
+            setattr(paths._Follower, name, counted)
     out = {}
     for n in (10, 1000):
-        data = {"chain": {"n": n, "radius": 1e-3,
-                          "material": {"E": 193e9, "nu": 0.29, "k": 16.2, "alpha": 17.3e-6, "p_y": 5e10}},
-                "load": {"strain": 0.004, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e7,
-                         "path": [{"t_hot": 450.0}, {"strain": 0.0035}, {"t_hot": 520.0, "strain": 0.0042}]}}
-        scenes = [thermoopt.Scene.from_dict(dict(data, model={"contact": law})) for law in ("hertz", "thornton-ning")]
+        scenes = _elastic_scenes(n, path=True)
+        count = []
         for sc in scenes:
             thermoopt.solve(sc)  # warm: structures built, generated code loaded
+            states[0] = 0
+            thermoopt.solve(sc)
+            count.append(states[0])
         times = [[], []]
         for _ in range(repeat):
             for k, sc in enumerate(scenes):
@@ -77,6 +101,29 @@ def elastic_paths(repeat: int = 7) -> dict:
                 r = thermoopt.solve(sc)
                 times[k].append(time.perf_counter() - t)
                 assert r.converged
+        out[f"N={n}"] = tuple(statistics.median(t) for t in times) + tuple(count)
+    return out
+
+
+def elastic_scenes(rounds: int = 15) -> dict:
+    """Median seconds of one solve of the scene below yield without a path (the same scene object solved
+    ``number`` times a round, Hertz and Thornton-Ning rounds interleaved): {"N=10": (hertz, tn), ...}."""
+    import timeit
+
+    import thermoopt
+
+    out = {}
+    for n, number in ((10, 300), (1000, 5)):
+        scenes = _elastic_scenes(n, path=False)
+        for sc in scenes:
+            for _ in range(20):  # the generated C code is built in the background and switched to
+                thermoopt.solve(sc)
+            time.sleep(0.5 if n == 10 else 0)
+            thermoopt.solve(sc)
+        times = [[], []]
+        for _ in range(rounds):
+            for k, sc in enumerate(scenes):
+                times[k].append(timeit.timeit(lambda: thermoopt.solve(sc), number=number) / number)
         out[f"N={n}"] = tuple(statistics.median(t) for t in times)
     return out
 
@@ -99,16 +146,17 @@ def main(argv=None) -> None:
     ap.add_argument("--limit", type=float, default=120.0)
     ap.add_argument("--worker", nargs=2, type=float, help=argparse.SUPPRESS)
     ap.add_argument("--elastic-worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--elastic-only", action="store_true", help="only the paths and scenes below yield")
     a = ap.parse_args(argv)
     if a.worker:
         print(json.dumps(worker(*a.worker)))
         return
     if a.elastic_worker:
-        print(json.dumps(elastic_paths()))
+        print(json.dumps({"paths": elastic_paths(), "scenes": elastic_scenes()}))
         return
     trees = [None] + a.against
     print(f"load average at the start: {os.getloadavg()[0]:.2f}")
-    for strain, dT in CASES:
+    for strain, dT in [] if a.elastic_only else CASES:
         res = {t: [] for t in trees}
         for _ in range(a.repeat):
             for t in trees:  # interleaved: the trees see the same load
@@ -125,11 +173,23 @@ def main(argv=None) -> None:
                   f"closures per state median {statistics.median(cl) if cl else 0:g}")
         for t in a.against:
             print(f"  ratio {t} / this tree per state: {meds[t] / meds[None]:.1f}x")
-    for t in trees:  # a Thornton-Ning path below yield against the same path under Hertz
-        env = dict(os.environ, PYTHONPATH=t or str(Path(__file__).resolve().parents[1]))
-        out = subprocess.run([sys.executable, __file__, "--elastic-worker"], env=env, capture_output=True, text=True)
-        for key, (hz, tn) in json.loads(out.stdout.strip().splitlines()[-1]).items():
-            print(f"elastic path {key} {t or 'this tree'}: hertz {1e3 * hz:.2f} ms, thornton-ning {1e3 * tn:.2f} ms "
+    runs = {t: [] for t in trees}  # a Thornton-Ning path and scene below yield against the same under Hertz
+    for _ in range(a.repeat):
+        for t in trees:  # interleaved: the trees see the same load
+            env = dict(os.environ, PYTHONPATH=t or str(Path(__file__).resolve().parents[1]))
+            out = subprocess.run([sys.executable, __file__, "--elastic-worker"], env=env, capture_output=True,
+                                 text=True)
+            runs[t].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    med = lambda t, kind, key, i: statistics.median(r[kind][key][i] for r in runs[t])
+    for t in trees:
+        name = t or "this tree"
+        for key, first in runs[t][0]["paths"].items():
+            hz, tn = med(t, "paths", key, 0), med(t, "paths", key, 1)
+            print(f"elastic path {key} {name}: hertz {1e3 * hz:.2f} ms, thornton-ning {1e3 * tn:.2f} ms "
+                  f"({tn / hz:.2f}x; states {first[2]} and {first[3]})")
+        for key in runs[t][0]["scenes"]:
+            hz, tn = med(t, "scenes", key, 0), med(t, "scenes", key, 1)
+            print(f"elastic scene {key} {name}: hertz {1e6 * hz:.1f} us, thornton-ning {1e6 * tn:.1f} us "
                   f"({tn / hz:.2f}x)")
     print(f"load average at the end: {os.getloadavg()[0]:.2f}")
 
