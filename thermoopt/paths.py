@@ -36,7 +36,12 @@ then verified under the law itself; so an elastic scene costs about what it
 costs under the elastic law. So is every later state (a step's end or an
 interior sample) while no contact has yielded: where the elastic law's state
 at that load keeps every contact in the law's elastic range with the history
-so far, it is this law's state; else the law itself is solved there.
+so far, it is this law's state; else the law itself is solved there. A step
+every state of which is provably in the elastic range (``step_elastic``: a
+force bound of the step's load envelope below each contact's
+``ContactLaw.elastic_force_limit``) is not sampled inside: there the law has no
+history to get wrong, so a path that stays elastic solves one state per entry,
+as under the elastic law.
 """
 from __future__ import annotations
 
@@ -46,7 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import chain, contacts, methods, reduced
+from . import chain, contacts, existence, methods, reduced
 from .errors import ContactLost, ConvergenceError, NoEquilibrium
 from .verify import Status, Verdict, check, contact_name
 
@@ -269,7 +274,7 @@ class _Follower:
         route; a sample that does yield is then solved under the law itself (its turn is located as ever)."""
         if self.law.elastic_range is None:
             return None
-        el, P_el = self.elastic_scene()
+        el, P_el, fields = self.elastic_scene()
         if load != (self.scene.strain, self.scene.t_cold, self.scene.t_hot):
             P_el = dict(P_el, **dict(zip(KEYS, load)))  # as ``params``: the scene's, at another load
         try:
@@ -286,39 +291,45 @@ class _Follower:
             return None
         ce = v.contacts
         # the law's constants at this state: E*, R* as the elastic law had them, its fields (at each
-        # particle's temperature where tabulated) and the history in P
-        fields = chain.contact_fields(chain.at_temperature(P, a.T), self.law)
-        c = chain.law_constants(P, fields, ce["E_star"], ce["R_star"])
-        if not np.all(self.law.in_elastic_range(ce["gamma"], c)):
+        # particle's temperature where tabulated; else the scene's, kept with its elastic parameters) and
+        # the history in P
+        c = chain.law_constants(P, fields or chain.fields_at(P, a.T), ce["E_star"], ce["R_star"])
+        if not self.law.in_elastic_range(ce["gamma"], c).all():
             return None
         # In its elastic range the law's force, radius, energy and open test are the elastic law's bit for
         # bit, so the elastic verdict is this law's verdict of the same state: only the law's constants (which
         # the history update and the yield report read) are this law's. No second verification is needed.
-        verdict = dataclasses.replace(v, contacts=dict(ce, law_constants=c))
-        a.verified = verdict
-        return _State(lam, P, a, verdict, verdict.contacts)
+        # The attempt and its contact state are this solve's own: the constants are put in place.
+        ce["law_constants"] = c
+        a.verified = v
+        return _State(lam, P, a, v, ce)
 
     def elastic_scene(self):
-        """(scene, parameters) of this scene under its law's elastic range, made once per scene object.
+        """(scene, parameters) of this scene under its law's elastic range, and the law's per-contact
+        material fields where they do not depend on temperature (else None), made once per scene object.
 
         Both are derived, not rebuilt (rebuilding cost a third of a short chain's solve):
         ``dataclasses.replace`` of the frozen Scene skips the re-validation of ``Scene.replace``, and
         ``chain.for_law`` drops the law's fields and history from the parameters and shares their
         material constants. The copy only goes to ``methods.run``, which reads ``contact`` (through
-        ``model_of``) and the arrays; its path is dropped (the first load is one state).
+        ``model_of``) and the arrays; its path is dropped (the first load is one state). They are kept
+        on the scene for its own cached parameters only (``scene_parameters``: a scene whose arrays were
+        unfrozen by hand gets new parameters at every solve, and so new copies here).
         """
         sc = self.scene
         cached = sc.__dict__.get("_elastic_range")
-        if cached is None:
+        if cached is None or cached[3] is not self.P0:
             law = contacts.get(self.law.elastic_range)
             el = dataclasses.replace(sc, contact=law.name, load_path=())
             P_el = chain.for_law(self.P0, law, chain.force_scale(sc, law))
             # the copy's own cached parameters (as ``scene_parameters`` keeps them), so that its parameter
             # vector is flattened once, not at every solve
             object.__setattr__(el, "_parameters", P_el)
-            cached = (el, P_el)
-            object.__setattr__(sc, "_elastic_range", cached)
-        return cached
+            fields = None if self.P0.get("tables") else chain.fields_at(self.P0, None)
+            cached = (el, P_el, fields, self.P0)
+            if self.P0 is sc.__dict__.get("_parameters"):
+                object.__setattr__(sc, "_elastic_range", cached)
+        return cached[:3]
 
     def entry_begin(self, i: int, load: tuple) -> None:
         self.entries.append(PathEntry(index=i, strain=load[0], t_cold=load[1], t_hot=load[2]))
@@ -366,6 +377,8 @@ class _Follower:
                 end = self.solve_at(at(end_lam), end_lam, guess, direct=loose is not None and self.nearly_loose(F0))
                 if i == 0 and lam == 0.0 and end_lam == 1.0 and not self.yielded_anywhere(end):
                     samples = []  # the elastic first load: path-independent (module docstring)
+                elif self.step_elastic(at(lam), at(end_lam)):
+                    samples = []  # no state of the step can yield: the elastic law's sampling (its end)
                 else:
                     samples = self.samples(at, lam, end_lam, end)
             except NoEquilibrium as exc:
@@ -417,6 +430,32 @@ class _Follower:
             else:
                 lo = mid
         return hi
+
+    def step_elastic(self, a: tuple, b: tuple) -> bool:
+        """True if every state on the straight step from load ``a`` to load ``b`` is provably in the law's
+        elastic range with the history so far. There the law is its elastic range's law, which has no
+        history, so no contact can turn inside the step and its end alone is the answer, as for an elastic
+        law (the interior samples would only be compared with it: skipping them changes no state or history).
+
+        The proof, for constant properties (else False: the step is sampled): at every load of the step the
+        particles lie between the lowest and the highest wall temperature of its two ends (steady conduction)
+        and the strain is at most the larger end's, so ``existence.force_bound`` of that envelope bounds the
+        chain force of every equilibrium of the elastic law on the step; the law's ``elastic_force_limit`` at
+        the smallest radii the particles can have there (it does not fall as R* grows) must exceed it at
+        every contact.
+        """
+        law, P = self.law, self.P0
+        if law.elastic_range is None or P.get("tables") or not self.history_elastic():
+            return False
+        t_lo, t_hi = min(a[1], a[2], b[1], b[2]), max(a[1], a[2], b[1], b[2])
+        s_max = max(a[0], b[0])
+        P_el = self.elastic_scene()[1]
+        F_top = existence.force_bound(dict(P_el, strain=s_max, t_cold=t_lo, t_hot=t_hi), s_max)
+        growth = P["radius"] * P["alpha"]
+        R_small = P["radius"] + np.minimum(growth * (t_lo - P["t_ref"]), growth * (t_hi - P["t_ref"]))
+        mc = chain.material_constants(P)
+        c = chain.law_constants(dict(P, **self.history), mc, mc["E_star"], chain.effective_radii(R_small))
+        return bool(np.all(F_top < law.elastic_force_limit(c)))
 
     def samples(self, at, lam: float, end_lam: float, end: _State) -> list[_State]:
         """Frozen-history states inside the step: its midpoint and just before its end."""
