@@ -184,11 +184,11 @@ def lowest_eigenvalue(K: sp.spmatrix, shift: float) -> tuple[float, np.ndarray]:
     # the eigenvector (and the saddle escape that follows it) would depend on what ran before
     v0 = np.random.default_rng(0).standard_normal(n)
     # shift-invert through our own factor: scipy's would factorise K + shift I with partial pivoting (5x slower)
-    inverse = factorize(sp.csc_matrix(K) + shift * sp.identity(n, format="csc"))
+    K = sp.csc_matrix(K)
+    inverse = factorize(K + shift * sp.identity(n, format="csc"))
     OPinv = spla.LinearOperator((n, n), matvec=inverse.solve, dtype=float)
     with one_blas_thread():
-        w, v = spla.eigsh(sp.csc_matrix(K), k=1, sigma=-shift, which="LM", tol=1e-8, maxiter=2000, v0=v0,
-                          OPinv=OPinv)
+        w, v = spla.eigsh(K, k=1, sigma=-shift, which="LM", tol=1e-8, maxiter=2000, v0=v0, OPinv=OPinv)
     return float(w[0]), v[:, 0]
 
 

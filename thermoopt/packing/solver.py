@@ -338,9 +338,10 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
     again there first, so no pair can have closed unseen and the function
     the minimiser sees is the exact energy throughout: the list is only an
     acceleration, and the minimisation is one uninterrupted trust-region
-    run. (Restarting it at each new search instead, as before, cost 2,000
-    restarts at 10,000 spheres: one sphere reaching the skin ended a run in
-    which the packing as a whole had barely moved.) ``gtol``: bound on the
+    run. (Restarting it at each new search instead, as before, cost hundreds
+    of restarts at 10,000 spheres, 197 in its first three minutes: one sphere
+    reaching the skin ended a run in which the packing as a whole had barely
+    moved.) ``gtol``: bound on the
     2-norm of the scaled force (the energy gradient, F_s units). Raises
     ConvergenceError.
     """
