@@ -87,3 +87,20 @@ def test_an_unsolved_sphere_left_grazing_a_solved_one_is_moved_out_and_the_rest_
     ev2 = nw.evaluate(model, nw.search(model, x2, Tv, 0.0), x2, Tv)
     assert not (((ev2.cs.i == rattler) | (ev2.cs.j == rattler)) & (ev2.gamma > 0)).any()
     assert list(np.flatnonzero(np.abs(x2 - x).max(axis=1) > 0)) == [rattler]
+
+
+def test_a_sphere_that_its_own_temperature_makes_grazing_does_not_stall_the_contact_set():
+    # 30 spheres cooled by 100 K at strain 0.03: one sphere is held only by contacts that go grazing when it is
+    # solved (it cools with the packing) and overlap again when it is not (judged at t_cold); the search-and-solve
+    # passes flipped it in and out until "the contact set did not settle". The inner answer with it solved is
+    # the equilibrium, and passes the verifier and the residual written apart from the engine
+    from thermoopt.packing.random import random_packing
+
+    p = random_packing(30, 1e-3, spread=0.2, seed=1, method="relax")
+    s = PackingScene.from_packing(p, {"t_cold": 300.0, "h_wall": 1e6, "strain": 0.03, "t_hot": 200.0})
+    r = thermoopt.solve(s, method="staggered", continuation="none")
+    assert r.converged and r.residual <= 1e-10
+    active = np.ones(s.n, bool)
+    active[r.rattlers] = False
+    rF, rQ, _ = brute_force_residual(s, r.x, r.T, active)
+    assert rF < 1e-8 and rQ < 1e-8

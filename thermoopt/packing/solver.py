@@ -606,6 +606,7 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
     gmin = grazing_overlap(model, tol)
     ev = nw.evaluate(model, nw.search(model, x, T, 0.0), x, T)
     active = wall_connected(model, ev, gmin)
+    last = None
     for outer in range(MAX_OUTER):
         if not active.any():
             # the start joins nothing to the walls; that is a verdict only if the minimised packing agrees
@@ -630,11 +631,20 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
         ev = nw.evaluate(model, nw.search(model, x, Tv, 0.0), x, Tv)
         new_active = wall_connected(model, ev, gmin)
         missing = closed_keys(model, ev, active) - cs.keys(model)
-        if not missing and np.array_equal(new_active, active):
+        # a sphere held only by contacts that its own temperature makes grazing can flip: solved, it cools (or
+        # heats) out of them and is dropped; dropped, it is judged at t_cold and touches again, and the inner
+        # solve, which finds the load path afresh, solves it again. The same pair of sets twice is that cycle;
+        # the inner solve's answer, with the sphere solved, balances every sphere (its grazing contacts carry
+        # less than the solve resolves), so it is the answer, provided that it carries load and only drops spheres
+        # (a cycle through a state with no load path is the solve failing, which continuation then takes up)
+        cycle = (active.tobytes(), new_active.tobytes())
+        flipping = (cycle == last and not (new_active & ~active).any() and new_active.any()
+                    and walls_joined(model, ev, gmin))
+        if not missing and (np.array_equal(new_active, active) or flipping):
             x = clear_unsolved(model, x, Tv, active)
             return Answer(x=x, T=np.where(active, T, np.nan), active=active, iterations=iterations, method=method,
                           notes=notes)
-        active = new_active
+        last, active = cycle, new_active
     raise ConvergenceError(f"{method}: the contact set did not settle in {MAX_OUTER} search-and-solve passes",
                            reason="contact set", iterations=iterations)
 
