@@ -403,16 +403,16 @@ class Pattern:
     def __init__(self, rows: np.ndarray, cols: np.ndarray, size: int, shapes: list, keep: np.ndarray,
                  scale: np.ndarray | None = None):
         key = rows.astype(np.int64) * size + cols
-        self.keys, self.inverse = np.unique(key, return_inverse=True)
-        r = self.keys // size
-        self.indices = (self.keys % size).astype(np.int32)
+        keys, inverse = np.unique(key, return_inverse=True)
+        r = keys // size
+        self.indices = (keys % size).astype(np.int32)
         self.indptr = np.searchsorted(r, np.arange(size + 1)).astype(np.int32)
         self.size, self.shapes = size, shapes
         # one sparse product sums the triplets of every entry, scaled, over all of them (the dropped ones with
         # no column): 4 times faster than masking and a bincount
         kept = np.flatnonzero(keep)
         weight = np.ones(len(kept)) if scale is None else scale
-        self._sum = sp.csr_matrix((weight, (self.inverse, kept)), shape=(len(self.keys), len(keep)))
+        self._sum = sp.csr_matrix((weight, (inverse, kept)), shape=(len(keys), len(keep)))
 
     def matrix(self, vals: np.ndarray) -> sp.csr_matrix:
         """The matrix of all triplet values (kept or not, in the order of the assembly)."""

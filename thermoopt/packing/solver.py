@@ -341,9 +341,8 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
     run. (Restarting it at each new search instead, as before, cost hundreds
     of restarts at 10,000 spheres, 197 in its first three minutes: one sphere
     reaching the skin ended a run in which the packing as a whole had barely
-    moved.) ``gtol``: bound on the
-    2-norm of the scaled force (the energy gradient, F_s units). Raises
-    ConvergenceError.
+    moved.) ``gtol``: bound on the 2-norm of the scaled force (the energy
+    gradient, F_s units). Raises ConvergenceError.
     """
     from scipy.optimize import minimize
 
@@ -556,13 +555,11 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
             continue
         dz = _newton_step(full, ev, r, method, its, norm)
         t = _cap(full, dz)
-        whole = None
-        for _ in range(8):
+        for halving in range(8):
             xt, Tt = full.state(t * dz)
             xt, k = minimise(model, xt, mechanical_temperatures(model, Tt, active), everyone, MINIMISED, max_iter)
-            if whole is None:
-                whole = (xt, Tt)
-                farthest.append(whole)
+            if halving == 0:
+                farthest.append((xt, Tt))
             its += k + 1
             trial = _System(model, nw.search(model, xt, Tt, margin, active), active, xt, Tt, "coupled")
             rt, _ = trial.residual(np.zeros(trial.size))
