@@ -15,6 +15,12 @@ by ``benchmarks.packings.random_packing_cached`` (not timed), solved
 1e4 after ``python -m benchmarks.packings``), and ``--huge`` adds 100,000
 (solved once, whatever ``--repeat`` says). The last column is the peak
 resident memory of the process after the row (``resource.getrusage``).
+
+Sweeps and fits solve a packing again and again at neighbouring loads, each
+solve warm-started from the last answer (``guess=``): the two "warm" columns
+time that, from the row's answer, at t_hot + 10 K and at strain + 10 % (median
+of ``--repeat`` solves; the cold start's trust-region relaxation of the
+affinely compressed packing is what a warm start skips).
 """
 from __future__ import annotations
 
@@ -30,13 +36,29 @@ SIZES = {1_000: [6, 6, 7], 10_000: [14, 14, 13]}  # 1,008 and 10,192 spheres
 RANDOM_SIZES = (1_000, 10_000)
 HUGE = 100_000
 LOAD = {"strain": 0.005, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e6}
+#: The neighbouring loads of the warm-start columns.
+WARM_STEPS = ({"t_hot": LOAD["t_hot"] + 10.0}, {"strain": 1.1 * LOAD["strain"]})
 
 
-def packing_scene(cells, spread: float) -> thermoopt.Scene:
+def packing_scene(cells, spread: float, load: dict | None = None) -> thermoopt.Scene:
     return thermoopt.Scene.from_dict({
         "packing": {"lattice": "fcc", "cells": list(cells), "radius": 1e-3, "material": "SS304",
                     "radius_spread": spread, "seed": 1},
-        "load": LOAD})
+        "load": dict(LOAD, **(load or {}))})
+
+
+def warm_times(make, answer, repeat: int) -> list[str]:
+    """Median wall time (s) of a solve at each of WARM_STEPS warm-started from ``answer``; make(load) -> scene."""
+    out = []
+    for step in WARM_STEPS:
+        times = []
+        for _ in range(repeat):
+            s = make(step)
+            t = time.perf_counter()
+            r = thermoopt.solve(s, guess=answer)
+            times.append(time.perf_counter() - t)
+        out.append(f"{statistics.median(times):.2f} ({r.iterations})")
+    return out
 
 
 def run(sizes: dict, repeat: int) -> list[list]:
@@ -51,8 +73,9 @@ def run(sizes: dict, repeat: int) -> list[list]:
                 times.append(time.perf_counter() - t)
             med = statistics.median(times)
             goal = TARGETS.get(target_n)
+            warm = warm_times(lambda step: packing_scene(cells, spread, step), r, repeat)
             rows.append([s.n, label, r.method, r.iterations, f"{r.residual:.1e}", len(r.rattlers),
-                         f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no",
+                         f"{med:.2f}", *warm, f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no",
                          f"{peak_mb():.0f}"])
     return rows
 
@@ -78,8 +101,10 @@ def run_random(sizes, repeat: int) -> list[list]:
             times.append(time.perf_counter() - t)
         med = statistics.median(times)
         goal = TARGETS.get(n)
+        warm = warm_times(lambda step: PackingScene.from_packing(p, dict(LOAD, **step)), r,
+                          1 if n >= HUGE else repeat)
         rows.append([s.n, "random (LS, radii +-10 %)", r.method, r.iterations, f"{r.residual:.1e}", len(r.rattlers),
-                     f"{med:.2f}", f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no",
+                     f"{med:.2f}", *warm, f"{goal:g}" if goal else "", "yes" if goal and med <= goal else "no",
                      f"{peak_mb():.0f}"])
     return rows
 
@@ -99,8 +124,8 @@ def main(argv=None) -> int:
     if not args.no_random:
         random_sizes = args.random_sizes[:1] if args.quick else args.random_sizes + ([HUGE] if args.huge else [])
         rows += run_random(random_sizes, args.repeat)
-    head = ["N", "packing", "method", "iterations", "residual", "rattlers", "median s", "target s", "met",
-            "peak MB"]
+    head = ["N", "packing", "method", "iterations", "residual", "rattlers", "median s",
+            "warm t_hot+10 K: s (its)", "warm strain+10 %: s (its)", "target s", "met", "peak MB"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for row in rows:
