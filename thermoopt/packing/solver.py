@@ -483,15 +483,30 @@ def _load_path(model, x, T, tol, max_iter, method, iterations, span: bool = Fals
     return keep
 
 
-def leave_saddle(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarray) -> np.ndarray | None:
-    """Centres (m) a step downhill from x along the most negative curvature of the stiffness at frozen T
-    (K), or None when x is stable (or too large to check: ``STABILITY_MAX_DOF``)."""
+def lowest_mode(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarray):
+    """``stiffness_eigen`` at centres x (m) and frozen temperatures T (K, t_cold for the unsolved spheres) over
+    the solved spheres ``active``, on the closed contacts only.
+
+    The one place the stability eigenvalue is computed: ``leave_saddle`` at the end of the inner solve and
+    ``stability`` after it build the same matrix and the same shift-invert (the shift counts the contacts per
+    sphere, so a candidate list with open pairs would give an eigenvalue equal only to ARPACK's tolerance),
+    which lets the answer carry the value and the check skip a second solve of the same eigenproblem."""
+    cs = nw.search(model, x, T, 0.0, active)
+    sys = _System(model, cs, active, x, T, "mechanics")
+    return stiffness_eigen(model, nw.evaluate(model, cs, x, T, derivatives=True), sys)
+
+
+def leave_saddle(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarray):
+    """(centres (m) a step downhill from x along the most negative curvature of the stiffness at frozen T
+    (K), or None when x is stable; the lowest eigenvalue there, ``stiffness_eigen``'s, None when too large to
+    check: ``STABILITY_MAX_DOF``)."""
+    lam, v = lowest_mode(model, x, T, active)
+    if lam is None or lam >= UNSTABLE:
+        return None, lam
+    # the trial steps move spheres by up to 0.05 R: their energies need the candidate pairs as well
     cs = nw.search(model, x, T, search_margin(model), active)
     sys = _System(model, cs, active, x, T, "mechanics")
-    ev = nw.evaluate(model, cs, x, T, derivatives=True)
-    lam, v = stiffness_eigen(model, ev, sys)
-    if lam is None or lam >= UNSTABLE:
-        return None
+    ev = nw.evaluate(model, cs, x, T)
     # the energy falls to second order either way along v: take the lower of the two sides
     best = None
     for sign in (1.0, -1.0):
@@ -501,7 +516,7 @@ def leave_saddle(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarr
             if energy < ev.energy and (best is None or energy < best[0]):
                 best = (energy, zt)
                 break
-    return None if best is None else sys.state(best[1])[0]
+    return (None if best is None else sys.state(best[1])[0]), lam
 
 
 #: Saddles left by ``relaxed_newton`` before its answer goes to the stability check as it is.
@@ -509,7 +524,8 @@ MAX_ESCAPES = 3
 
 
 def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
-    """Coupled Newton with the mechanics re-minimised after every step; returns (x, T, active, iterations).
+    """Coupled Newton with the mechanics re-minimised after every step; returns (x, T, active, iterations,
+    the lowest stiffness eigenvalue at (x, T, active) as ``stability`` gives it, or None when not computed).
 
     At frozen temperatures the mechanical equilibrium is a minimum of the
     elastic energy (``minimise``), which finds a stable one from far away;
@@ -544,9 +560,11 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
             z, k, _ = newton(full, TIGHTER * tol, max_iter, accept=tol)
             x, T = full.state(z)
             its += k
-            left = escapes < MAX_ESCAPES and leave_saddle(model, x, mechanical_temperatures(model, T, active), active)
-            if left is None or left is False:  # stable (or out of escapes: the stability check reports it)
-                return x, T, active, its
+            if escapes >= MAX_ESCAPES:  # out of escapes: the stability check reports it
+                return x, T, active, its, None
+            left, lam = leave_saddle(model, x, mechanical_temperatures(model, T, active), active)
+            if left is None:  # stable, or no step downhill: the answer, with the eigenvalue just computed
+                return x, T, active, its, lam
             # Newton landed on a saddle of the energy (a minimisation stops at any point of zero force): leave
             # it downhill along its negative curvature, minimise, and take up the coupled steps again
             escapes += 1
@@ -585,14 +603,15 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
 
 
 def _inner(model, cs, active, x, T, method, tol, max_iter, notes):
-    """One solve on the candidate contacts ``cs``; returns (x, T, active, cs, iterations)."""
+    """One solve on the candidate contacts ``cs``; returns (x, T, active, cs, iterations, the lowest stiffness
+    eigenvalue at the answer if the solve computed it, else None)."""
     if method == "staggered":
-        x, T, active, k = relaxed_newton(model, active, x, T, tol, max_iter, method)
-        return x, T, active, nw.search(model, x, T, search_margin(model), active), k
+        x, T, active, k, lam = relaxed_newton(model, active, x, T, tol, max_iter, method)
+        return x, T, active, nw.search(model, x, T, search_margin(model), active), k, lam
     sys = _System(model, cs, active, x, T, "coupled")
     z, k, _ = newton(sys, TIGHTER * tol, max_iter, accept=tol)
     x, T = sys.state(z)
-    return x, T, active, cs, k
+    return x, T, active, cs, k, None
 
 
 def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, tol: float, max_iter: int,
@@ -620,7 +639,7 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
                                        "packing at its largest radii carries load", reason="load path",
                                        iterations=iterations)
         cs = nw.search(model, x, T, margin, active)
-        x, T, active, cs, k = _inner(model, cs, active, x, T, method, tol, max_iter, notes)
+        x, T, active, cs, k, lam = _inner(model, cs, active, x, T, method, tol, max_iter, notes)
         iterations += k
         # unsolved spheres at t_cold, as the verifier sees them: judged at another temperature, a sphere dropped
         # for grazing contacts would grow back into them and be solved again, pass after pass
@@ -638,9 +657,11 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
         flipping = (cycle == last and not (new_active & ~active).any() and new_active.any()
                     and walls_joined(model, ev, gmin))
         if not missing and (np.array_equal(new_active, active) or flipping):
+            # lam is this pass's, at this x and active; clearing moves only unsolved spheres, which the stiffness
+            # leaves out (an earlier pass's value, at another state, never reaches here)
             x = clear_unsolved(model, x, Tv, active)
             return Answer(x=x, T=np.where(active, T, np.nan), active=active, iterations=iterations, method=method,
-                          notes=notes)
+                          notes=notes, min_eigenvalue=lam)
         last, active = cycle, new_active
     raise ConvergenceError(f"{method}: the contact set did not settle in {MAX_OUTER} search-and-solve passes",
                            reason="contact set", iterations=iterations)
@@ -650,11 +671,7 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
 def stability(model: nw.Model, answer: Answer) -> float | None:
     """Lowest eigenvalue of the stiffness at frozen temperatures over the solved spheres, relative to the
     largest diagonal entry (zero modes give ~0); None when the packing is too large to check."""
-    T = np.where(answer.active, answer.T, model.t_cold)
-    cs = nw.search(model, answer.x, T, 0.0, answer.active)
-    sys = _System(model, cs, answer.active, answer.x, T, "mechanics")
-    ev = nw.evaluate(model, cs, answer.x, T, derivatives=True)
-    lam, _ = stiffness_eigen(model, ev, sys)
+    lam, _ = lowest_mode(model, answer.x, np.where(answer.active, answer.T, model.t_cold), answer.active)
     return lam
 
 
@@ -737,7 +754,8 @@ def _attempt(scene, model, x, T, opts, order):
         except NoEquilibrium as exc:
             last_exc = exc
             continue
-        lam = stability(model, a)
+        # the inner solve's own check at this state, when it made one (staggered: ``leave_saddle``)
+        lam = a.min_eigenvalue if a.min_eigenvalue is not None else stability(model, a)
         a.min_eigenvalue = lam
         if lam is None or lam >= UNSTABLE:
             return a
@@ -785,7 +803,7 @@ def _leave_saddle(model: nw.Model, saddle: Answer, opts: dict) -> Answer | None:
             a = solve_network(model, x, T, "newton", opts["tol"], opts["max_iter"], [])
         except NoEquilibrium:
             continue
-        lam = stability(model, a)
+        lam = a.min_eigenvalue if a.min_eigenvalue is not None else stability(model, a)
         if lam is not None and lam >= UNSTABLE:
             a.min_eigenvalue = lam
             a.iterations += saddle.iterations
