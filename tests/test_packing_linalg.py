@@ -87,3 +87,30 @@ def test_once_multigrid_has_failed_the_later_solves_go_direct(newton_matrix, mon
     x = linalg.solve(A, b, cache=cache)
     assert calls == [A.shape]
     assert np.abs(x - reference).max() <= 1e-9 * np.abs(reference).max()
+
+
+def test_the_direct_route_reuses_its_last_factor_for_a_nearby_matrix_and_refactors_a_distant_one(newton_matrix,
+                                                                                                    monkeypatch):
+    # consecutive Newton matrices of one solve differ little: GMRES preconditioned by the last LU solves the
+    # next one in a few iterations; a matrix far from it (a changed contact set) gets a fresh factor
+    A, b, reference = newton_matrix
+    monkeypatch.setattr(linalg, "DIRECT_MAX", 10)
+    calls = []
+    real = linalg.factorize
+    monkeypatch.setattr(linalg, "factorize", lambda M: calls.append(M.shape) or real(M))
+    cache = {"direct": True}
+    linalg.solve(A, b, cache=cache)
+    assert len(calls) == 1 and cache["lu"] is not None
+    rng = np.random.default_rng(2)
+    d = float(np.abs(A.diagonal()).max())
+    near = sp.csc_matrix(A + sp.diags(1e-6 * d * rng.random(A.shape[0])))
+    x = linalg.solve(near, b, cache=cache)
+    assert len(calls) == 1  # no new factor
+    assert np.linalg.norm(near @ x - b) <= linalg.KRYLOV_RTOL * np.linalg.norm(b)
+    far = sp.csc_matrix(A + sp.diags(0.5 * d * rng.random(A.shape[0])))
+    kept = cache["lu"]
+    x = linalg.solve(far, b, cache=cache)
+    assert len(calls) == 2 and cache["lu"] is not kept  # a fresh factor, kept for the next
+    assert np.abs(x - spla.spsolve(far, b)).max() <= 1e-9 * np.abs(x).max()
+    linalg.solve(sp.csc_matrix(A[:-1, :-1]), b[:-1], cache=cache)  # another shape: never the old factor
+    assert len(calls) == 3

@@ -23,6 +23,7 @@ functions and nothing else (docs/engine.md).
 from __future__ import annotations
 
 import contextlib
+import math
 
 import numpy as np
 import scipy.linalg as sla
@@ -65,6 +66,11 @@ BACKWARD_ERROR = 1e-10
 #: whose stiffness has many soft modes) more cycles only delay the LU (1,000 spheres: 10 s of failing
 #: GMRES with 8 cycles and a second, rebuilt preconditioner, against 1 s of LU).
 GMRES_CYCLES = 3
+#: GMRES preconditioned by the LU of an earlier Newton matrix of the same solve: restart length and cycles
+#: before a fresh LU takes over. Consecutive Newton matrices differ little, so the old factor is an almost
+#: exact inverse and GMRES needs a handful of its solves, where a fresh factor costs tens of them.
+REUSE_RESTART = 30
+REUSE_CYCLES = 2
 
 
 def one_blas_thread():
@@ -130,6 +136,15 @@ class Factor:
         x = np.empty_like(b)
         x[self._perm] = self._lu.solve(b[self._perm])
         return x
+
+    @property
+    def shape(self) -> tuple:
+        return self._A.shape
+
+    def apply(self, b: np.ndarray) -> np.ndarray:
+        """The factor's solve without its accuracy check: as a preconditioner (of another matrix) the Krylov
+        iteration judges the result, and the check's product with A would cost as much again."""
+        return self._solve(np.asarray(b, dtype=float))
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         b = np.asarray(b, dtype=float)
@@ -210,12 +225,15 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
     the caller across the Newton iterations of one solve, in which the
     multigrid preconditioner is built once and reused (rebuilt when the
     iteration does not converge with it); once a fresh one has failed, the
-    later solves sharing the cache go straight to the LU. Raises SingularMatrix.
+    later solves sharing the cache go to the LU (``_direct``: the last factor,
+    kept in the cache, preconditions GMRES first). Raises SingularMatrix.
     """
     n = A.shape[0]
     cache = {} if cache is None else cache
-    if n <= DIRECT_MAX or pyamg is None or cache.get("direct"):
+    if n <= DIRECT_MAX or pyamg is None:
         return factorize(A).solve(b)
+    if cache.get("direct"):
+        return _direct(A, b, cache)
     A = sp.csr_matrix(A)
     scale = float(np.abs(b).max()) or 1.0
     for fresh in (False, True):
@@ -237,7 +255,66 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
         if rebuilt:  # a fresh preconditioner has failed already: another would too, and so would the next
             cache["direct"] = True  # Newton step's (the matrices of one solve differ little): go direct from now on
             break
-    return factorize(A).solve(b)  # the iteration stalled even with a fresh preconditioner: the exact solve
+    return _direct(A, b, cache)  # the iteration stalled even with a fresh preconditioner: the exact solve
+
+
+class _Slow(Exception):
+    """GMRES on an old factor converges too slowly to finish within its budget."""
+
+
+class _Watch:
+    """GMRES's callback (preconditioned residuals): raises _Slow once the rate so far, extrapolated, would
+    not reach KRYLOV_RTOL (of the first residual) within REUSE_RESTART * REUSE_CYCLES iterations.
+
+    The factor of a matrix whose contact set has changed since (a re-minimisation between the coupled
+    steps opens and closes contacts) is a poor preconditioner: 1,000 spheres, a residual of 0.67, 0.36 and
+    0.16 after 1, 5 and 10 iterations, where a factor of a nearby matrix gains four digits per iteration. Each
+    iteration costs a solve with the factor (10^4 spheres: about 0.2 s), so finding that out after the whole
+    budget would cost as much as the fresh factor; the rate tells after a few. Deterministic: the same
+    matrices give the same decision (a wall-time budget would make the answers' rounding depend on load).
+    """
+
+    FIRST = 4  # iterations before the rate is judged
+
+    def __init__(self):
+        self.res: list[float] = []
+
+    def __call__(self, r: float):
+        self.res.append(r)
+        k = len(self.res)
+        if k < self.FIRST:
+            return
+        first, now = self.res[0], self.res[-1]
+        if now <= 0:  # exact: GMRES stops here
+            return
+        if now >= first:  # stagnating
+            raise _Slow
+        rate = (now / first) ** (1.0 / (k - 1))
+        need = 1 + math.log(KRYLOV_RTOL) / math.log(rate)
+        if need > REUSE_RESTART * REUSE_CYCLES:
+            raise _Slow
+
+
+def _direct(A: sp.spmatrix, b: np.ndarray, cache: dict) -> np.ndarray:
+    """x with A x = b by LU: GMRES preconditioned by the cached factor of an earlier matrix of this shape,
+    else (it does not reach KRYLOV_RTOL in REUSE_CYCLES) a fresh factor, which the cache then keeps."""
+    old = cache.get("lu")
+    if old is not None and old.shape == A.shape:
+        scale = float(np.abs(b).max()) or 1.0
+        M = spla.LinearOperator(A.shape, old.apply, dtype=float)
+        try:
+            with one_blas_thread():
+                x, info = spla.gmres(sp.csr_matrix(A), b / scale, M=M, rtol=KRYLOV_RTOL, restart=REUSE_RESTART,
+                                     maxiter=REUSE_CYCLES, callback=_Watch(), callback_type="pr_norm")
+        except _Slow:
+            info = -1
+        if info == 0 and np.all(np.isfinite(x)):  # info 0: the true residual is below KRYLOV_RTOL |b|
+            return x * scale
+    cache["lu"] = None  # the old factor goes before the new one is made: at 10^4 spheres each holds ~600 MB
+    lu = factorize(A)
+    x = lu.solve(b)
+    cache["lu"] = lu
+    return x
 
 
 def _preconditioner(A: sp.csr_matrix, split: tuple | None, dim: int):
