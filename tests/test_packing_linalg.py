@@ -114,3 +114,28 @@ def test_the_direct_route_reuses_its_last_factor_for_a_nearby_matrix_and_refacto
     assert np.abs(x - spla.spsolve(far, b)).max() <= 1e-9 * np.abs(x).max()
     linalg.solve(sp.csc_matrix(A[:-1, :-1]), b[:-1], cache=cache)  # another shape: never the old factor
     assert len(calls) == 3
+
+
+def test_a_kept_factor_preconditions_a_system_whose_unknowns_differ_by_their_keys(newton_matrix, monkeypatch):
+    # between two coupled steps the load path gains or loses spheres: the unknowns that both systems share
+    # (by key) go through the old factor, the others through the diagonal, and GMRES does the rest
+    A, b, reference = newton_matrix
+    monkeypatch.setattr(linalg, "DIRECT_MAX", 10)
+    calls = []
+    real = linalg.factorize
+    monkeypatch.setattr(linalg, "factorize", lambda M: calls.append(M.shape) or real(M))
+    cache = {"direct": True}
+    keys = np.arange(A.shape[0]) * 7  # any labels
+    linalg.solve(A, b, cache=cache, keys=keys)
+    keep = np.r_[0:300, 304:A.shape[0]]  # a sphere's four unknowns dropped
+    fewer = sp.csc_matrix(A[keep][:, keep])
+    x = linalg.solve(fewer, b[keep], cache=cache, keys=keys[keep])
+    assert len(calls) == 1
+    assert np.linalg.norm(fewer @ x - b[keep]) <= linalg.KRYLOV_RTOL * np.linalg.norm(b[keep])
+    # the sphere rejoins with another one dropped: four unknowns that the factor does not know; whichever
+    # route it takes (on this matrix, the affine start's, GMRES stalls for the first iterations and a fresh
+    # factor is made), the answer is the system's
+    other = np.r_[0:200, 204:A.shape[0]]
+    moved = sp.csc_matrix(A[other][:, other])
+    x = linalg.solve(moved, b[other], cache=cache, keys=keys[other])
+    assert np.linalg.norm(moved @ x - b[other]) <= linalg.KRYLOV_RTOL * np.linalg.norm(b[other])

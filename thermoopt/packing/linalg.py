@@ -215,7 +215,7 @@ def _amg(A: sp.spmatrix, dim: int):
 
 
 def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple | None = None,
-          dim: int = 1, cache: dict | None = None) -> np.ndarray:
+          dim: int = 1, cache: dict | None = None, keys: np.ndarray | None = None) -> np.ndarray:
     """x with A x = b, A positive (semi-)definite up to a small non-symmetric part.
 
     ``split = (p, t)``: index arrays of the mechanical unknowns (``dim``
@@ -226,14 +226,18 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
     multigrid preconditioner is built once and reused (rebuilt when the
     iteration does not converge with it); once a fresh one has failed, the
     later solves sharing the cache go to the LU (``_direct``: the last factor,
-    kept in the cache, preconditions GMRES first). Raises SingularMatrix.
+    kept in the cache, preconditions GMRES first). ``keys``: a label per
+    unknown, the same for the same unknown in the caller's next system, so
+    that a factor kept from a system whose unknowns differ (spheres joined
+    to or dropped from the load path) can precondition this one; without
+    them a kept factor serves only a system of its shape. Raises SingularMatrix.
     """
     n = A.shape[0]
     cache = {} if cache is None else cache
     if n <= DIRECT_MAX or pyamg is None:
         return factorize(A).solve(b)
     if cache.get("direct"):
-        return _direct(A, b, cache)
+        return _direct(A, b, cache, keys)
     A = sp.csr_matrix(A)
     scale = float(np.abs(b).max()) or 1.0
     for fresh in (False, True):
@@ -255,7 +259,7 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
         if rebuilt:  # a fresh preconditioner has failed already: another would too, and so would the next
             cache["direct"] = True  # Newton step's (the matrices of one solve differ little): go direct from now on
             break
-    return _direct(A, b, cache)  # the iteration stalled even with a fresh preconditioner: the exact solve
+    return _direct(A, b, cache, keys)  # the iteration stalled even with a fresh preconditioner: the exact solve
 
 
 class _Slow(Exception):
@@ -295,13 +299,12 @@ class _Watch:
             raise _Slow
 
 
-def _direct(A: sp.spmatrix, b: np.ndarray, cache: dict) -> np.ndarray:
-    """x with A x = b by LU: GMRES preconditioned by the cached factor of an earlier matrix of this shape,
+def _direct(A: sp.spmatrix, b: np.ndarray, cache: dict, keys: np.ndarray | None = None) -> np.ndarray:
+    """x with A x = b by LU: GMRES preconditioned by the cached factor of an earlier matrix (``_kept``),
     else (it does not reach KRYLOV_RTOL in REUSE_CYCLES) a fresh factor, which the cache then keeps."""
-    old = cache.get("lu")
-    if old is not None and old.shape == A.shape:
+    M = _kept(A, cache, keys)
+    if M is not None:
         scale = float(np.abs(b).max()) or 1.0
-        M = spla.LinearOperator(A.shape, old.apply, dtype=float)
         try:
             with one_blas_thread():
                 x, info = spla.gmres(sp.csr_matrix(A), b / scale, M=M, rtol=KRYLOV_RTOL, restart=REUSE_RESTART,
@@ -313,8 +316,38 @@ def _direct(A: sp.spmatrix, b: np.ndarray, cache: dict) -> np.ndarray:
     cache["lu"] = None  # the old factor goes before the new one is made: at 10^4 spheres each holds ~600 MB
     lu = factorize(A)
     x = lu.solve(b)
-    cache["lu"] = lu
+    cache["lu"], cache["keys"] = lu, None if keys is None else np.asarray(keys)
     return x
+
+
+def _kept(A: sp.spmatrix, cache: dict, keys: np.ndarray | None):
+    """The cached factor as a preconditioner of A, or None (none kept, or its unknowns are not A's).
+
+    Where the unknowns differ (the load path gained or lost spheres between two coupled steps, which at
+    10^4 spheres it does at every step) the residual of the shared unknowns goes through the old factor and
+    the rest through A's diagonal: the old system's rows of a dropped sphere get zero, and GMRES corrects the
+    few unknowns that the factor does not know."""
+    old, known = cache.get("lu"), cache.get("keys")
+    if old is None:
+        return None
+    if keys is None or known is None or (len(keys) == len(known) and np.array_equal(keys, known)):
+        return spla.LinearOperator(A.shape, old.apply, dtype=float) if old.shape == A.shape else None
+    order = np.argsort(known, kind="stable")
+    at = np.minimum(np.searchsorted(known[order], keys), len(known) - 1)
+    shared = known[order][at] == keys
+    dst, src = np.flatnonzero(shared), order[at[shared]]
+    d = np.asarray(A.diagonal(), dtype=float)
+    inv = 1.0 / np.where(d != 0, d, 1.0)
+    n0 = old.shape[0]
+
+    def apply(r):
+        r0 = np.zeros(n0)
+        r0[src] = r[dst]
+        y = inv * r
+        y[dst] = old.apply(r0)[src]
+        return y
+
+    return spla.LinearOperator(A.shape, apply, dtype=float)
 
 
 def _preconditioner(A: sp.csr_matrix, split: tuple | None, dim: int):

@@ -181,6 +181,17 @@ class _System:
         # the caller passes its own dict, across the systems of one solve
         self._krylov: dict = {} if krylov is None else krylov
 
+    def keys(self) -> np.ndarray:
+        """A label per unknown, the same in any system of the model: sphere * 4 + axis (0-2) or 3 (T)."""
+        if getattr(self, "_keys", None) is None:
+            keys = np.empty(self.size, dtype=np.int64)
+            i, ax = np.nonzero(self.pos >= 0)
+            keys[self.pos[i, ax]] = 4 * i + ax
+            (i,) = np.nonzero(self.tem >= 0)
+            keys[self.tem[i]] = 4 * i + 3
+            self._keys = keys
+        return self._keys
+
     def state(self, z):
         return nw.scatter(self.model, z, self.pos, self.tem, self.x0, self.T0)
 
@@ -212,7 +223,8 @@ def _regularised_solve(J: sp.spmatrix, rhs: np.ndarray, sys: "_System | None" = 
         if len(p) and len(t):
             split = (p, t)
     cache = sys._krylov.setdefault(symmetric, {}) if sys is not None else None
-    return linalg.solve(A, -rhs, symmetric=symmetric, split=split, dim=dim, cache=cache)
+    return linalg.solve(A, -rhs, symmetric=symmetric, split=split, dim=dim, cache=cache,
+                        keys=sys.keys() if sys is not None else None)
 
 
 def _cap(sys: _System, dz: np.ndarray) -> float:
