@@ -67,8 +67,9 @@ BACKWARD_ERROR = 1e-10
 #: GMRES with 8 cycles and a second, rebuilt preconditioner, against 1 s of LU).
 GMRES_CYCLES = 3
 #: GMRES preconditioned by the LU of an earlier Newton matrix of the same solve: restart length and cycles
-#: before a fresh LU takes over. Consecutive Newton matrices differ little, so the old factor is an almost
-#: exact inverse and GMRES needs a handful of its solves, where a fresh factor costs tens of them.
+#: before a fresh LU takes over. Near the answer consecutive Newton matrices differ little, and GMRES needs
+#: 2-20 solves with the old factor where a fresh one costs 25-100 of them (10^4 spheres: 8-18 iterations,
+#: 0.7-2.5 s, against 8-12 s per LU).
 REUSE_RESTART = 30
 REUSE_CYCLES = 2
 
@@ -273,7 +274,7 @@ class _Watch:
     The factor of a matrix whose contact set has changed since (a re-minimisation between the coupled
     steps opens and closes contacts) is a poor preconditioner: 1,000 spheres, a residual of 0.67, 0.36 and
     0.16 after 1, 5 and 10 iterations, where a factor of a nearby matrix gains four digits per iteration. Each
-    iteration costs a solve with the factor (10^4 spheres: about 0.2 s), so finding that out after the whole
+    iteration costs a solve with the factor (10^4 spheres: about 0.1 s), so finding that out after the whole
     budget would cost as much as the fresh factor; the rate tells after a few. Deterministic: the same
     matrices give the same decision (a wall-time budget would make the answers' rounding depend on load).
     """
