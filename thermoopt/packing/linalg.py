@@ -23,6 +23,7 @@ functions and nothing else (docs/engine.md).
 from __future__ import annotations
 
 import contextlib
+import math
 
 import numpy as np
 import scipy.linalg as sla
@@ -65,6 +66,12 @@ BACKWARD_ERROR = 1e-10
 #: whose stiffness has many soft modes) more cycles only delay the LU (1,000 spheres: 10 s of failing
 #: GMRES with 8 cycles and a second, rebuilt preconditioner, against 1 s of LU).
 GMRES_CYCLES = 3
+#: GMRES preconditioned by the LU of an earlier Newton matrix of the same solve: restart length and cycles
+#: before a fresh LU takes over. Near the answer consecutive Newton matrices differ little, and GMRES needs
+#: 2-20 solves with the old factor where a fresh one costs 25-100 of them (10^4 spheres: 8-18 iterations,
+#: 0.7-2.5 s, against 8-12 s per LU).
+REUSE_RESTART = 30
+REUSE_CYCLES = 2
 
 
 def one_blas_thread():
@@ -130,6 +137,15 @@ class Factor:
         x = np.empty_like(b)
         x[self._perm] = self._lu.solve(b[self._perm])
         return x
+
+    @property
+    def shape(self) -> tuple:
+        return self._A.shape
+
+    def apply(self, b: np.ndarray) -> np.ndarray:
+        """The factor's solve without its accuracy check: as a preconditioner (of another matrix) the Krylov
+        iteration judges the result, and the check's product with A would cost as much again."""
+        return self._solve(np.asarray(b, dtype=float))
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         b = np.asarray(b, dtype=float)
@@ -200,7 +216,7 @@ def _amg(A: sp.spmatrix, dim: int):
 
 
 def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple | None = None,
-          dim: int = 1, cache: dict | None = None) -> np.ndarray:
+          dim: int = 1, cache: dict | None = None, keys: np.ndarray | None = None) -> np.ndarray:
     """x with A x = b, A positive (semi-)definite up to a small non-symmetric part.
 
     ``split = (p, t)``: index arrays of the mechanical unknowns (``dim``
@@ -210,12 +226,19 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
     the caller across the Newton iterations of one solve, in which the
     multigrid preconditioner is built once and reused (rebuilt when the
     iteration does not converge with it); once a fresh one has failed, the
-    later solves sharing the cache go straight to the LU. Raises SingularMatrix.
+    later solves sharing the cache go to the LU (``_direct``: the last factor,
+    kept in the cache, preconditions GMRES first). ``keys``: a label per
+    unknown, the same for the same unknown in the caller's next system, so
+    that a factor kept from a system whose unknowns differ (spheres joined
+    to or dropped from the load path) can precondition this one; without
+    them a kept factor serves only a system of its shape. Raises SingularMatrix.
     """
     n = A.shape[0]
     cache = {} if cache is None else cache
-    if n <= DIRECT_MAX or pyamg is None or cache.get("direct"):
+    if n <= DIRECT_MAX or pyamg is None:
         return factorize(A).solve(b)
+    if cache.get("direct"):
+        return _direct(A, b, cache, keys)
     A = sp.csr_matrix(A)
     scale = float(np.abs(b).max()) or 1.0
     for fresh in (False, True):
@@ -237,7 +260,95 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
         if rebuilt:  # a fresh preconditioner has failed already: another would too, and so would the next
             cache["direct"] = True  # Newton step's (the matrices of one solve differ little): go direct from now on
             break
-    return factorize(A).solve(b)  # the iteration stalled even with a fresh preconditioner: the exact solve
+    return _direct(A, b, cache, keys)  # the iteration stalled even with a fresh preconditioner: the exact solve
+
+
+class _Slow(Exception):
+    """GMRES on an old factor converges too slowly to finish within its budget."""
+
+
+class _Watch:
+    """GMRES's callback (preconditioned residuals): raises _Slow once the rate so far, extrapolated, would
+    not reach KRYLOV_RTOL (of the first residual) within REUSE_RESTART * REUSE_CYCLES iterations.
+
+    The factor of a matrix whose contact set has changed since (a re-minimisation between the coupled
+    steps opens and closes contacts) is a poor preconditioner: 1,000 spheres, a residual of 0.67, 0.36 and
+    0.16 after 1, 5 and 10 iterations, where a factor of a nearby matrix gains four digits per iteration. Each
+    iteration costs a solve with the factor (10^4 spheres: about 0.1 s), so finding that out after the whole
+    budget would cost as much as the fresh factor; the rate tells after a few. Deterministic: the same
+    matrices give the same decision (a wall-time budget would make the answers' rounding depend on load).
+    """
+
+    FIRST = 4  # iterations before the rate is judged
+
+    def __init__(self):
+        self.res: list[float] = []
+
+    def __call__(self, r: float):
+        self.res.append(r)
+        k = len(self.res)
+        if k < self.FIRST:
+            return
+        first, now = self.res[0], self.res[-1]
+        if now <= 0:  # exact: GMRES stops here
+            return
+        if now >= first:  # stagnating
+            raise _Slow
+        rate = (now / first) ** (1.0 / (k - 1))
+        need = 1 + math.log(KRYLOV_RTOL) / math.log(rate)
+        if need > REUSE_RESTART * REUSE_CYCLES:
+            raise _Slow
+
+
+def _direct(A: sp.spmatrix, b: np.ndarray, cache: dict, keys: np.ndarray | None = None) -> np.ndarray:
+    """x with A x = b by LU: GMRES preconditioned by the cached factor of an earlier matrix (``_kept``),
+    else (it does not reach KRYLOV_RTOL in REUSE_CYCLES) a fresh factor, which the cache then keeps."""
+    M = _kept(A, cache, keys)
+    if M is not None:
+        scale = float(np.abs(b).max()) or 1.0
+        try:
+            with one_blas_thread():
+                x, info = spla.gmres(sp.csr_matrix(A), b / scale, M=M, rtol=KRYLOV_RTOL, restart=REUSE_RESTART,
+                                     maxiter=REUSE_CYCLES, callback=_Watch(), callback_type="pr_norm")
+        except _Slow:
+            info = -1
+        if info == 0 and np.all(np.isfinite(x)):  # info 0: the true residual is below KRYLOV_RTOL |b|
+            return x * scale
+    cache["lu"] = None  # the old factor goes before the new one is made: at 10^4 spheres each holds ~600 MB
+    lu = factorize(A)
+    x = lu.solve(b)
+    cache["lu"], cache["keys"] = lu, None if keys is None else np.asarray(keys)
+    return x
+
+
+def _kept(A: sp.spmatrix, cache: dict, keys: np.ndarray | None):
+    """The cached factor as a preconditioner of A, or None (none kept, or its unknowns are not A's).
+
+    Where the unknowns differ (the load path gained or lost spheres between two coupled steps, which at
+    10^4 spheres it does at every step) the residual of the shared unknowns goes through the old factor and
+    the rest through A's diagonal: the old system's rows of a dropped sphere get zero, and GMRES corrects the
+    few unknowns that the factor does not know."""
+    old, known = cache.get("lu"), cache.get("keys")
+    if old is None:
+        return None
+    if keys is None or known is None or (len(keys) == len(known) and np.array_equal(keys, known)):
+        return spla.LinearOperator(A.shape, old.apply, dtype=float) if old.shape == A.shape else None
+    order = np.argsort(known, kind="stable")
+    at = np.minimum(np.searchsorted(known[order], keys), len(known) - 1)
+    shared = known[order][at] == keys
+    dst, src = np.flatnonzero(shared), order[at[shared]]
+    d = np.asarray(A.diagonal(), dtype=float)
+    inv = 1.0 / np.where(d != 0, d, 1.0)
+    n0 = old.shape[0]
+
+    def apply(r):
+        r0 = np.zeros(n0)
+        r0[src] = r[dst]
+        y = inv * r
+        y[dst] = old.apply(r0)[src]
+        return y
+
+    return spla.LinearOperator(A.shape, apply, dtype=float)
 
 
 def _preconditioner(A: sp.csr_matrix, split: tuple | None, dim: int):
