@@ -66,6 +66,8 @@ BACKWARD_ERROR = 1e-10
 #: whose stiffness has many soft modes) more cycles only delay the LU (1,000 spheres: 10 s of failing
 #: GMRES with 8 cycles and a second, rebuilt preconditioner, against 1 s of LU).
 GMRES_CYCLES = 3
+#: Their restart length.
+GMRES_RESTART = 60
 #: GMRES preconditioned by the LU of an earlier Newton matrix of the same solve: restart length and cycles
 #: before a fresh LU takes over. Near the answer consecutive Newton matrices differ little, and GMRES needs
 #: 2-20 solves with the old factor where a fresh one costs 25-100 of them (10^4 spheres: 8-18 iterations,
@@ -247,12 +249,17 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
             cache["M"], cache["shape"] = _preconditioner(A, split, dim), A.shape
         count = [0]
         tick = lambda *_: count.__setitem__(0, count[0] + 1)
-        with one_blas_thread():
-            if symmetric:
-                x, info = spla.cg(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, maxiter=500, callback=tick)
-            else:
-                x, info = spla.gmres(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, restart=60,
-                                     maxiter=GMRES_CYCLES, callback=tick, callback_type="pr_norm")
+        watch = _Stall(GMRES_RESTART * GMRES_CYCLES)
+        try:
+            with one_blas_thread():
+                if symmetric:
+                    x, info = spla.cg(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, maxiter=500, callback=tick)
+                else:
+                    x, info = spla.gmres(A, b / scale, M=cache["M"], rtol=KRYLOV_RTOL, restart=GMRES_RESTART,
+                                         maxiter=GMRES_CYCLES, callback=watch, callback_type="pr_norm")
+                    count[0] = len(watch.res)
+        except _Slow:
+            info = -1
         if info == 0 and np.all(np.isfinite(x)):
             if count[0] > REBUILD_AFTER:  # the matrix has drifted from the preconditioner's: rebuild next time
                 cache["M"] = None
@@ -297,6 +304,38 @@ class _Watch:
         rate = (now / first) ** (1.0 / (k - 1))
         need = 1 + math.log(KRYLOV_RTOL) / math.log(rate)
         if need > REUSE_RESTART * REUSE_CYCLES:
+            raise _Slow
+
+
+class _Stall:
+    """The multigrid GMRES's callback: raises _Slow once the rate over the last ``WINDOW`` iterations,
+    extrapolated, would not reach KRYLOV_RTOL within the iterations left of ``budget``.
+
+    Where multigrid suits the matrix (the lattices) GMRES gains a digit every 5 to 10 iterations to the
+    end; on a random packing's coupled system it gains three or four in the first 40 and then stalls near
+    1e-4 (1,000 spheres: 9.0e-5, 8.3e-5, 8.2e-5 after 50, 60 and 70), so the whole budget of 180 used to
+    go before the LU took over (0.37 s of a 1.1 s warm-started solve). The rate of the recent window, not
+    of the whole run, sees the stall; the decision depends on the residuals only (deterministic).
+    """
+
+    WINDOW = 20
+
+    def __init__(self, budget: int):
+        self.budget = budget
+        self.res: list[float] = []
+
+    def __call__(self, r: float):
+        self.res.append(r)
+        k = len(self.res)
+        if k <= self.WINDOW:
+            return
+        before, now = self.res[-1 - self.WINDOW], self.res[-1]
+        if now <= 0 or now <= KRYLOV_RTOL * self.res[0]:
+            return
+        if now >= before:
+            raise _Slow
+        rate = (now / before) ** (1.0 / self.WINDOW)
+        if math.log(KRYLOV_RTOL * self.res[0] / now) / math.log(rate) > self.budget - k:
             raise _Slow
 
 
