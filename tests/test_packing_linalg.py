@@ -77,12 +77,19 @@ def test_the_lowest_eigenvalue_by_shift_invert_matches_the_closed_form():
     assert np.abs(K @ v - lam * v).max() <= 1e-7 * np.abs(v).max()
 
 
-def test_once_multigrid_has_failed_the_later_solves_go_direct(newton_matrix, monkeypatch):
-    A, b, reference = newton_matrix
-    monkeypatch.setattr(linalg, "DIRECT_MAX", 10)  # 800 unknowns: the Krylov route first
-    calls = []
+@pytest.fixture
+def calls(monkeypatch):
+    """The shapes of the matrices that ``linalg.factorize`` factorises in the test, with the 800-unknown
+    Newton matrix above ``DIRECT_MAX`` (the Krylov route first)."""
+    monkeypatch.setattr(linalg, "DIRECT_MAX", 10)
+    shapes = []
     real = linalg.factorize
-    monkeypatch.setattr(linalg, "factorize", lambda M: calls.append(M.shape) or real(M))
+    monkeypatch.setattr(linalg, "factorize", lambda M: shapes.append(M.shape) or real(M))
+    return shapes
+
+
+def test_once_multigrid_has_failed_the_later_solves_go_direct(newton_matrix, calls):
+    A, b, reference = newton_matrix
     cache = {"direct": True}  # as a failed fresh preconditioner leaves it
     x = linalg.solve(A, b, cache=cache)
     assert calls == [A.shape]
@@ -90,14 +97,10 @@ def test_once_multigrid_has_failed_the_later_solves_go_direct(newton_matrix, mon
 
 
 def test_the_direct_route_reuses_its_last_factor_for_a_nearby_matrix_and_refactors_a_distant_one(newton_matrix,
-                                                                                                    monkeypatch):
+                                                                                                    calls):
     # consecutive Newton matrices of one solve differ little: GMRES preconditioned by the last LU solves the
     # next one in a few iterations; a matrix far from it (a changed contact set) gets a fresh factor
     A, b, reference = newton_matrix
-    monkeypatch.setattr(linalg, "DIRECT_MAX", 10)
-    calls = []
-    real = linalg.factorize
-    monkeypatch.setattr(linalg, "factorize", lambda M: calls.append(M.shape) or real(M))
     cache = {"direct": True}
     linalg.solve(A, b, cache=cache)
     assert len(calls) == 1 and cache["lu"] is not None
@@ -116,14 +119,10 @@ def test_the_direct_route_reuses_its_last_factor_for_a_nearby_matrix_and_refacto
     assert len(calls) == 3
 
 
-def test_a_kept_factor_preconditions_a_system_whose_unknowns_differ_by_their_keys(newton_matrix, monkeypatch):
+def test_a_kept_factor_preconditions_a_system_whose_unknowns_differ_by_their_keys(newton_matrix, calls):
     # between two coupled steps the load path gains or loses spheres: the unknowns that both systems share
     # (by key) go through the old factor, the others through the diagonal, and GMRES does the rest
     A, b, reference = newton_matrix
-    monkeypatch.setattr(linalg, "DIRECT_MAX", 10)
-    calls = []
-    real = linalg.factorize
-    monkeypatch.setattr(linalg, "factorize", lambda M: calls.append(M.shape) or real(M))
     cache = {"direct": True}
     keys = np.arange(A.shape[0]) * 7  # any labels
     linalg.solve(A, b, cache=cache, keys=keys)
