@@ -40,3 +40,19 @@ def test_the_staggered_answer_carries_the_eigenvalue_that_stability_gives(make, 
     b = sv._attempt(scene, model, x, T, {"tol": 1e-10, "max_iter": 50}, ["staggered"])
     assert calls == [] and b.min_eigenvalue == a.min_eigenvalue
     assert np.array_equal(b.x, a.x)
+
+
+def test_above_the_size_bound_no_eigenvalue_is_computed_and_no_search_is_made(monkeypatch):
+    scene = PackingScene.from_packing(files.read(DATA / "random_80_walls.csv"), LOAD)
+    model = sv.build_model(scene)
+    x, T = sv.start_state(model)
+    a = sv.solve_network(model, x, T, "staggered", 1e-10, 50, [])
+    solved = int(np.count_nonzero(a.active)) * len(model.axes)
+    Tm = np.where(a.active, a.T, model.t_cold)
+    assert sv.lowest_mode(model, a.x, Tm, a.active)[0] is not None
+    monkeypatch.setattr(sv, "STABILITY_MAX_DOF", solved - 1)
+    searches = []
+    real = sv.nw.search
+    monkeypatch.setattr(sv.nw, "search", lambda *args, **kw: searches.append(1) or real(*args, **kw))
+    assert sv.lowest_mode(model, a.x, Tm, a.active) == (None, None)
+    assert sv.stability(model, a) is None and searches == []

@@ -503,6 +503,8 @@ def lowest_mode(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarra
     ``stability`` after it build the same matrix and the same shift-invert (the shift counts the contacts per
     sphere, so a candidate list with open pairs would give an eigenvalue equal only to ARPACK's tolerance),
     which lets the answer carry the value and the check skip a second solve of the same eigenproblem."""
+    if int(np.count_nonzero(active)) * len(model.axes) > STABILITY_MAX_DOF:
+        return None, None  # too large to check (stiffness_eigen's bound), known before a search and an evaluation
     cs = nw.search(model, x, T, 0.0, active)
     sys = _System(model, cs, active, x, T, "mechanics")
     return stiffness_eigen(model, nw.evaluate(model, cs, x, T, derivatives=True), sys)
