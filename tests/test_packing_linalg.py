@@ -141,19 +141,22 @@ def test_a_kept_factor_preconditions_a_system_whose_unknowns_differ_by_their_key
 
 
 def test_the_multigrid_gmres_gives_up_on_a_stall_not_on_steady_progress():
-    from thermoopt.packing.linalg import _Slow, _Stall
+    from thermoopt.packing.linalg import STALL_WINDOW, _Rate, _Slow
 
-    steady = _Stall(180)
+    def watch(budget):  # as the multigrid GMRES watches itself
+        return _Rate(budget, window=STALL_WINDOW, first=STALL_WINDOW + 1)
+
+    steady = watch(180)
     for k in range(120):  # a digit every 8 iterations: reaches KRYLOV_RTOL well inside the budget
         steady(10.0 ** (-k / 8))
-    stalled = _Stall(180)
+    stalled = watch(180)
     seen = 0
     with pytest.raises(_Slow):
         for k in range(180):  # three digits in 30 iterations, then hardly any (a random packing's coupled system)
             stalled(10.0 ** (-k / 10) if k < 30 else 1e-3 * 0.99 ** (k - 30))
             seen += 1
     assert 30 < seen < 60
-    late = _Stall(60)
+    late = watch(60)
     with pytest.raises(_Slow):  # steady, but too slow for what is left of the budget
         for k in range(60):
             late(10.0 ** (-k / 40))

@@ -249,7 +249,7 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
             cache["M"], cache["shape"] = _preconditioner(A, split, dim), A.shape
         count = [0]
         tick = lambda *_: count.__setitem__(0, count[0] + 1)
-        watch = _Stall(GMRES_RESTART * GMRES_CYCLES)
+        watch = _Rate(GMRES_RESTART * GMRES_CYCLES, window=STALL_WINDOW, first=STALL_WINDOW + 1)
         try:
             with one_blas_thread():
                 if symmetric:
@@ -271,72 +271,51 @@ def solve(A: sp.spmatrix, b: np.ndarray, symmetric: bool = False, split: tuple |
 
 
 class _Slow(Exception):
-    """GMRES on an old factor converges too slowly to finish within its budget."""
+    """GMRES converges too slowly to finish within its budget (``_Rate``)."""
 
 
-class _Watch:
-    """GMRES's callback (preconditioned residuals): raises _Slow once the rate so far, extrapolated, would
-    not reach KRYLOV_RTOL (of the first residual) within REUSE_RESTART * REUSE_CYCLES iterations.
+class _Rate:
+    """GMRES's callback (preconditioned residuals): raises _Slow once the rate over the last ``window``
+    iterations (None: since the first), extrapolated, would not reach KRYLOV_RTOL of the first residual
+    within the iterations left of ``budget``; judged from iteration ``first`` on. The decision depends on
+    the residuals only: the same matrices give the same decision (a wall-time budget would make the
+    answers' rounding depend on load).
 
-    The factor of a matrix whose contact set has changed since (a re-minimisation between the coupled
-    steps opens and closes contacts) is a poor preconditioner: 1,000 spheres, a residual of 0.67, 0.36 and
-    0.16 after 1, 5 and 10 iterations, where a factor of a nearby matrix gains four digits per iteration. Each
-    iteration costs a solve with the factor (10^4 spheres: about 0.1 s), so finding that out after the whole
-    budget would cost as much as the fresh factor; the rate tells after a few. Deterministic: the same
-    matrices give the same decision (a wall-time budget would make the answers' rounding depend on load).
+    Two uses. GMRES on the factor of an earlier matrix (``_direct``: the rate since the first, from the 4th
+    iteration): the factor of a matrix whose contact set has changed since (a re-minimisation between the
+    coupled steps opens and closes contacts) is a poor preconditioner: 1,000 spheres, a residual of 0.67,
+    0.36 and 0.16 after 1, 5 and 10 iterations, where a factor of a nearby matrix gains four digits per
+    iteration. Each iteration costs a solve with the factor (10^4 spheres: about 0.1 s), so finding that out
+    after the whole budget would cost as much as the fresh factor; the rate tells after a few. GMRES on
+    multigrid (``solve``: the rate of the last 20): where multigrid suits the matrix (the lattices) GMRES
+    gains a digit every 5 to 10 iterations to the end; on a random packing's coupled system it gains three
+    or four in the first 40 and then stalls near 1e-4 (1,000 spheres: 9.0e-5, 8.3e-5, 8.2e-5 after 50, 60
+    and 70), so the whole budget of 180 used to go before the LU took over (0.37 s of a 1.1 s warm-started
+    solve). The recent window, not the whole run, sees that stall.
     """
 
-    FIRST = 4  # iterations before the rate is judged
-
-    def __init__(self):
+    def __init__(self, budget: int, window: int | None = None, first: int = 4):
+        self.budget, self.window, self.first = budget, window, first
         self.res: list[float] = []
 
     def __call__(self, r: float):
         self.res.append(r)
         k = len(self.res)
-        if k < self.FIRST:
+        if k < self.first:
             return
-        first, now = self.res[0], self.res[-1]
-        if now <= 0:  # exact: GMRES stops here
+        span = k - 1 if self.window is None else self.window
+        before, now = self.res[-1 - span], self.res[-1]
+        if now <= 0 or now <= KRYLOV_RTOL * self.res[0]:  # exact, or converged: GMRES stops here
             return
-        if now >= first:  # stagnating
+        if now >= before:  # stagnating
             raise _Slow
-        rate = (now / first) ** (1.0 / (k - 1))
-        need = 1 + math.log(KRYLOV_RTOL) / math.log(rate)
-        if need > REUSE_RESTART * REUSE_CYCLES:
-            raise _Slow
-
-
-class _Stall:
-    """The multigrid GMRES's callback: raises _Slow once the rate over the last ``WINDOW`` iterations,
-    extrapolated, would not reach KRYLOV_RTOL within the iterations left of ``budget``.
-
-    Where multigrid suits the matrix (the lattices) GMRES gains a digit every 5 to 10 iterations to the
-    end; on a random packing's coupled system it gains three or four in the first 40 and then stalls near
-    1e-4 (1,000 spheres: 9.0e-5, 8.3e-5, 8.2e-5 after 50, 60 and 70), so the whole budget of 180 used to
-    go before the LU took over (0.37 s of a 1.1 s warm-started solve). The rate of the recent window, not
-    of the whole run, sees the stall; the decision depends on the residuals only (deterministic).
-    """
-
-    WINDOW = 20
-
-    def __init__(self, budget: int):
-        self.budget = budget
-        self.res: list[float] = []
-
-    def __call__(self, r: float):
-        self.res.append(r)
-        k = len(self.res)
-        if k <= self.WINDOW:
-            return
-        before, now = self.res[-1 - self.WINDOW], self.res[-1]
-        if now <= 0 or now <= KRYLOV_RTOL * self.res[0]:
-            return
-        if now >= before:
-            raise _Slow
-        rate = (now / before) ** (1.0 / self.WINDOW)
+        rate = (now / before) ** (1.0 / span)
         if math.log(KRYLOV_RTOL * self.res[0] / now) / math.log(rate) > self.budget - k:
             raise _Slow
+
+
+#: The window of the multigrid GMRES's stall test (``_Rate``).
+STALL_WINDOW = 20
 
 
 def _direct(A: sp.spmatrix, b: np.ndarray, cache: dict, keys: np.ndarray | None = None) -> np.ndarray:
@@ -348,7 +327,7 @@ def _direct(A: sp.spmatrix, b: np.ndarray, cache: dict, keys: np.ndarray | None 
         try:
             with one_blas_thread():
                 x, info = spla.gmres(sp.csr_matrix(A), b / scale, M=M, rtol=KRYLOV_RTOL, restart=REUSE_RESTART,
-                                     maxiter=REUSE_CYCLES, callback=_Watch(), callback_type="pr_norm")
+                                     maxiter=REUSE_CYCLES, callback=_Rate(REUSE_RESTART * REUSE_CYCLES), callback_type="pr_norm")
         except _Slow:
             info = -1
         if info == 0 and np.all(np.isfinite(x)):  # info 0: the true residual is below KRYLOV_RTOL |b|
