@@ -207,9 +207,10 @@ def _derivative(f, x, rel=_REL_STEP):
     return np.where(h > 0, (f(x + safe) - f(x - safe)) / (2 * safe), 0.0)
 
 
-def law_at(law, gamma, R_star, E_star, conductance, derivatives: bool):
+def law_at(law, gamma, R_star, E_star, conductance, derivatives: bool | str):
     """F (N), a (m), G (W/K), energy (J) of each contact and, with ``derivatives``, dF/dgamma,
-    dF/dR*, dG/dgamma, dG/dR*. ``conductance(a)`` gives G from the contact radius.
+    dF/dR*, dG/dgamma, dG/dR* (``derivatives="stiffness"``: dF/dgamma only, all that the
+    mechanics at frozen temperatures needs). ``conductance(a)`` gives G from the contact radius.
 
     The law gives F, a, its energy and dF/dgamma; the rest are central
     differences (relative error ~1e-10: Newton's Jacobian, never the residual).
@@ -222,6 +223,7 @@ def law_at(law, gamma, R_star, E_star, conductance, derivatives: bool):
     out = {"F": F, "a": np.where(closed, a, 0.0), "G": G, "energy": law.energy(gamma, c)}
     if derivatives:
         out["dF_dg"] = law.stiffness(gamma, c)
+    if derivatives and derivatives != "stiffness":
         out["dF_dR"] = _derivative(lambda r: law.force(gamma, {"E_star": E_star, "R_star": r}), R_star)
         g_pos = np.where(closed, gamma, 0.0)
         out["dG_dg"] = np.where(closed, _derivative(
@@ -266,9 +268,11 @@ class Evaluation:
         raise AttributeError(name)
 
 
-def evaluate(model: Model, cs: ContactSet, x: np.ndarray, T: np.ndarray, derivatives: bool = False) -> Evaluation:
+def evaluate(model: Model, cs: ContactSet, x: np.ndarray, T: np.ndarray,
+             derivatives: bool | str = False) -> Evaluation:
     """Every contact's overlap, force and heat flow, the per-sphere residuals, and (``derivatives``)
-    the pieces of the Jacobian (``jacobian`` assembles them)."""
+    the pieces of the Jacobian (``jacobian`` assembles them; ``"stiffness"``: those of its mechanical
+    block only, without the central differences of the temperature derivatives)."""
     law = model.law
     R = model.radii(T)
     dRdT = model.R_ref * model.alpha
@@ -330,7 +334,7 @@ def evaluate(model: Model, cs: ContactSet, x: np.ndarray, T: np.ndarray, derivat
     data.update(w_gamma=w_gamma, w_a=wl["a"], w_F=wl["F"], w_G=wl["G"], w_Q=w_Q, w_normal=w_normal,
                 w_Tw=w_Tw, w_conducting=conducting, force=force, heat=heat, energy=energy)
     if derivatives:
-        data.update({f"p_{k}": pl[k] for k in ("dF_dg", "dF_dR", "dG_dg", "dG_dR")})
+        data.update({f"p_{k}": pl[k] for k in ("dF_dg", "dF_dR", "dG_dg", "dG_dR") if k in pl})
         data.update({f"w_{k}": wl[k] for k in ("dF_dg", "dF_dR", "dG_dg", "dG_dR")})
         data["dRdT"] = dRdT
     return Evaluation(cs=cs, x=x, T=T, R=R, data=data)
@@ -419,12 +423,71 @@ class Pattern:
         return sp.csr_matrix((self._sum @ vals, self.indices, self.indptr), shape=(self.size, self.size))
 
 
+class BlockPattern:
+    """The ``Pattern`` of a mechanical Jacobian (positions only) at the level of its d x d sphere blocks.
+
+    A trust-region minimisation at 10,000 spheres builds a pattern at every
+    renewal of its Verlet list (some hundred times) and a matrix at every
+    iteration: summing blocks instead of their d^2 entries makes the pattern
+    20 times cheaper (9 ms against 180-600 ms at 10,000 spheres), and the
+    BSR matrix it gives multiplies vectors about as fast as the CSR one.
+    Each pair's block K enters four blocks, as -K, +K, -K, +K; the summing
+    matrix takes K once with the sign as its weight, in the order of
+    ``Pattern``'s triplets, so the sums are those of ``Pattern`` to the bit
+    (negation is exact). ``pos``: a layout whose moving coordinates are
+    contiguous per sphere, in axis order (``dof_layout`` without
+    temperatures); ``scale``: the one factor row scale x column scale of
+    every entry.
+    """
+
+    def __init__(self, cs: ContactSet, pos: np.ndarray, axes, size: int, scale: float):
+        d = len(axes)
+        first = pos[:, axes[0]]
+        block = np.where(first >= 0, first // d, -1)
+        moving = first >= 0
+        if not np.array_equal(pos[moving][:, list(axes)], d * block[moving, None] + np.arange(d)):
+            raise ValueError("BlockPattern: the coordinates of a sphere are not contiguous in axis order")
+        P, W = cs.n_pairs, len(cs.wall_i)
+        bi, bj, bw = block[cs.i], block[cs.j], block[cs.wall_i]
+        rows = np.concatenate([bj, bj, bi, bi, bw])
+        cols = np.concatenate([bj, bi, bi, bj, bw])
+        term = np.concatenate([np.tile(np.arange(P), 4), P + np.arange(W)])  # the K (or wall block) it takes
+        sign = np.concatenate([np.repeat([-1.0, 1.0, -1.0, 1.0], P), np.ones(W)])
+        keep = (rows >= 0) & (cols >= 0)
+        nb = size // d
+        keys, inverse = np.unique(rows[keep].astype(np.int64) * nb + cols[keep], return_inverse=True)
+        self.indices = (keys % nb).astype(np.int32)
+        self.indptr = np.searchsorted(keys // nb, np.arange(nb + 1)).astype(np.int32)
+        self.axes, self.d, self.size = list(axes), d, size
+        # the terms of each block in the triplets' order (a CSR built from COO would sort them by pair)
+        order = np.argsort(inverse, kind="stable")
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(inverse, minlength=len(keys)))])
+        self._sum = sp.csr_matrix(((scale * sign[keep])[order], term[keep][order], indptr), shape=(len(keys), P + W))
+
+    def matrix(self, ev: Evaluation, geometric: bool = True) -> sp.bsr_matrix:
+        """The scaled mechanical Jacobian at ``ev`` (its contacts those of the pattern)."""
+        ax, d = self.axes, self.d
+        K = pair_stiffness(ev) if geometric else ev.p_dF_dg[:, None, None] * (ev.n[:, :, None] * ev.n[:, None, :])
+        if d < 3:
+            K = K[:, ax][:, :, ax]
+        wall = np.zeros((len(ev.cs.wall_i), d, d))
+        wall[:, np.arange(d), np.arange(d)] = (-2 * ev.w_dF_dg[:, None] * ev.w_normal ** 2)[:, ax]
+        vals = np.concatenate([K.reshape(-1, d * d), wall.reshape(-1, d * d)])
+        data = (self._sum @ vals).reshape(-1, d, d)
+        return sp.bsr_matrix((data, self.indices, self.indptr), shape=(self.size, self.size))
+
+
 def pair_stiffness(ev: Evaluation):
     """(P, 3, 3) K = k_n n n^T - F/d (I - n n^T): the Hessian of a pair's energy in its branch vector."""
     n = ev.n
     nn = n[:, :, None] * n[:, None, :]
     geo = (ev.F / np.where(ev.dist > 0, ev.dist, 1.0))[:, None, None]
-    return ev.p_dF_dg[:, None, None] * nn - geo * (np.eye(3)[None] - nn)
+    # in place, the same operations: at every trust-region iteration, temporaries cost as much as the arithmetic
+    transverse = np.subtract(np.eye(3)[None], nn)
+    transverse *= geo
+    K = np.multiply(ev.p_dF_dg[:, None, None], nn, out=nn)
+    K -= transverse
+    return K
 
 
 def jacobian_pattern(model: Model, ev: Evaluation, pos: np.ndarray, tem: np.ndarray, size: int,

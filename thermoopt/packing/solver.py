@@ -197,8 +197,21 @@ class _System:
 
     def residual(self, z, derivatives=False):
         x, T = self.state(z)
+        if derivatives and not self.with_T:
+            derivatives = "stiffness"  # the temperature derivatives' central differences would go unused
         ev = nw.evaluate(self.model, self.cs, x, T, derivatives=derivatives)
         return self.row * nw.gather(self.model, ev, self.pos, self.tem, self.size), ev
+
+    def hessian(self, ev):
+        """The scaled Hessian of the energy, -jacobian(ev), of a mechanics system: assembled at every
+        trust-region iteration, so by sphere blocks (``nw.BlockPattern``; the same numbers)."""
+        if self.with_T:
+            raise ValueError("hessian: only a mechanics system is the gradient of an energy")
+        if self._patterns.get("blocks") is None:
+            # the scale's sign makes the sums those of -J exactly (negating every term negates every sum)
+            self._patterns["blocks"] = nw.BlockPattern(self.cs, self.pos, self.model.axes, self.size,
+                                                       -float(self.row[0] * self.col[0]) if self.size else -1.0)
+        return self._patterns["blocks"].matrix(ev)
 
     def jacobian(self, ev, geometric=True):
         pattern = self._patterns.get(geometric)
@@ -388,7 +401,7 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
     def hessp(z, v):
         c = at(z)
         if c["H"] is None:
-            c["H"] = -c["sys"].jacobian(c["ev"])
+            c["H"] = c["sys"].hessian(c["ev"])
         return c["H"] @ v
 
     # the trust region bounds the whole step's 2-norm; bounding it by one sphere's skin would make the steps
