@@ -600,9 +600,18 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
             continue
         dz = _newton_step(full, ev, r, method, its, norm)
         t = _cap(full, dz)
+        last = None  # the last trial's (stepped, minimised) centres
         for halving in range(8):
             xt, Tt = full.state(t * dz)
+            stepped = xt
+            if last is not None:
+                # start from the last trial's minimum, moved back by the part of the step this one does not take:
+                # what made that trial relax (a new solved set changes the radii of the spheres the mechanics
+                # holds at t_cold) is the same here, and each trial at 10,000 spheres spent 350 iterations, 25 s,
+                # relaxing it again from the stepped centres
+                xt = last[1] + (xt - last[0])
             xt, k = minimise(model, xt, mechanical_temperatures(model, Tt, active), everyone, MINIMISED, max_iter)
+            last = (stepped, xt)
             if halving == 0:
                 farthest.append((xt, Tt))
             its += k + 1
