@@ -395,6 +395,15 @@ class _Triplets:
         return sp.csc_matrix((v, (r, c)), shape=(size, size))
 
 
+def _compressed(rows: np.ndarray, cols: np.ndarray, size: int):
+    """The CSR structure of a square matrix of ``size`` rows holding (rows, cols): (indices, indptr, entries,
+    inverse), ``inverse`` the entry of each (row, col) pair (duplicates share one)."""
+    keys, inverse = np.unique(rows.astype(np.int64) * size + cols, return_inverse=True)
+    indices = (keys % size).astype(np.int32)
+    indptr = np.searchsorted(keys // size, np.arange(size + 1)).astype(np.int32)
+    return indices, indptr, len(keys), inverse
+
+
 class Pattern:
     """The sparsity pattern of a Jacobian on a fixed contact set, computed once and reused.
 
@@ -406,17 +415,13 @@ class Pattern:
 
     def __init__(self, rows: np.ndarray, cols: np.ndarray, size: int, shapes: list, keep: np.ndarray,
                  scale: np.ndarray | None = None):
-        key = rows.astype(np.int64) * size + cols
-        keys, inverse = np.unique(key, return_inverse=True)
-        r = keys // size
-        self.indices = (keys % size).astype(np.int32)
-        self.indptr = np.searchsorted(r, np.arange(size + 1)).astype(np.int32)
+        self.indices, self.indptr, entries, inverse = _compressed(rows, cols, size)
         self.size, self.shapes = size, shapes
         # one sparse product sums the triplets of every entry, scaled, over all of them (the dropped ones with
         # no column): 4 times faster than masking and a bincount
         kept = np.flatnonzero(keep)
         weight = np.ones(len(kept)) if scale is None else scale
-        self._sum = sp.csr_matrix((weight, (inverse, kept)), shape=(len(keys), len(keep)))
+        self._sum = sp.csr_matrix((weight, (inverse, kept)), shape=(entries, len(keep)))
 
     def matrix(self, vals: np.ndarray) -> sp.csr_matrix:
         """The matrix of all triplet values (kept or not, in the order of the assembly)."""
@@ -429,7 +434,7 @@ class BlockPattern:
     A trust-region minimisation at 10,000 spheres builds a pattern at every
     renewal of its Verlet list (some hundred times) and a matrix at every
     iteration: summing blocks instead of their d^2 entries makes the pattern
-    20 times cheaper (9 ms against 180-600 ms at 10,000 spheres), and the
+    10 to 100 times cheaper (10-20 ms against 0.1-2 s at 10,000 spheres), and the
     BSR matrix it gives multiplies vectors about as fast as the CSR one.
     Each pair's block K enters four blocks, as -K, +K, -K, +K; the summing
     matrix takes K once with the sign as its weight, in the order of
@@ -454,15 +459,12 @@ class BlockPattern:
         term = np.concatenate([np.tile(np.arange(P), 4), P + np.arange(W)])  # the K (or wall block) it takes
         sign = np.concatenate([np.repeat([-1.0, 1.0, -1.0, 1.0], P), np.ones(W)])
         keep = (rows >= 0) & (cols >= 0)
-        nb = size // d
-        keys, inverse = np.unique(rows[keep].astype(np.int64) * nb + cols[keep], return_inverse=True)
-        self.indices = (keys % nb).astype(np.int32)
-        self.indptr = np.searchsorted(keys // nb, np.arange(nb + 1)).astype(np.int32)
+        self.indices, self.indptr, blocks, inverse = _compressed(rows[keep], cols[keep], size // d)
         self.axes, self.d, self.size = list(axes), d, size
         # the terms of each block in the triplets' order (a CSR built from COO would sort them by pair)
         order = np.argsort(inverse, kind="stable")
-        indptr = np.concatenate([[0], np.cumsum(np.bincount(inverse, minlength=len(keys)))])
-        self._sum = sp.csr_matrix(((scale * sign[keep])[order], term[keep][order], indptr), shape=(len(keys), P + W))
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(inverse, minlength=blocks))])
+        self._sum = sp.csr_matrix(((scale * sign[keep])[order], term[keep][order], indptr), shape=(blocks, P + W))
 
     def matrix(self, ev: Evaluation, geometric: bool = True) -> sp.bsr_matrix:
         """The scaled mechanical Jacobian at ``ev`` (its contacts those of the pattern)."""
