@@ -327,7 +327,8 @@ def _direct(A: sp.spmatrix, b: np.ndarray, cache: dict, keys: np.ndarray | None 
         try:
             with one_blas_thread():
                 x, info = spla.gmres(sp.csr_matrix(A), b / scale, M=M, rtol=KRYLOV_RTOL, restart=REUSE_RESTART,
-                                     maxiter=REUSE_CYCLES, callback=_Rate(REUSE_RESTART * REUSE_CYCLES), callback_type="pr_norm")
+                                     maxiter=REUSE_CYCLES, callback=_Rate(REUSE_RESTART * REUSE_CYCLES),
+                                     callback_type="pr_norm")
         except _Slow:
             info = -1
         if info == 0 and np.all(np.isfinite(x)):  # info 0: the true residual is below KRYLOV_RTOL |b|

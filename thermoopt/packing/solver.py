@@ -704,6 +704,12 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
 
 
 # ----------------------------------------------------------------- stability
+def _eigenvalue(model: nw.Model, answer: Answer) -> float | None:
+    """The answer's lowest stiffness eigenvalue: the inner solve's own check at that state when it made one
+    (staggered: ``leave_saddle``), else ``stability``'s."""
+    return answer.min_eigenvalue if answer.min_eigenvalue is not None else stability(model, answer)
+
+
 def stability(model: nw.Model, answer: Answer) -> float | None:
     """Lowest eigenvalue of the stiffness at frozen temperatures over the solved spheres, relative to the
     largest diagonal entry (zero modes give ~0); None when the packing is too large to check."""
@@ -790,9 +796,7 @@ def _attempt(scene, model, x, T, opts, order):
         except NoEquilibrium as exc:
             last_exc = exc
             continue
-        # the inner solve's own check at this state, when it made one (staggered: ``leave_saddle``)
-        lam = a.min_eigenvalue if a.min_eigenvalue is not None else stability(model, a)
-        a.min_eigenvalue = lam
+        lam = a.min_eigenvalue = _eigenvalue(model, a)
         if lam is None or lam >= UNSTABLE:
             return a
         unstable = a
@@ -839,7 +843,7 @@ def _leave_saddle(model: nw.Model, saddle: Answer, opts: dict) -> Answer | None:
             a = solve_network(model, x, T, "newton", opts["tol"], opts["max_iter"], [])
         except NoEquilibrium:
             continue
-        lam = a.min_eigenvalue if a.min_eigenvalue is not None else stability(model, a)
+        lam = _eigenvalue(model, a)
         if lam is not None and lam >= UNSTABLE:
             a.min_eigenvalue = lam
             a.iterations += saddle.iterations
