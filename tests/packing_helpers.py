@@ -36,7 +36,9 @@ def brute_force_residual(scene, x, T, active):
     nu = np.array([mats[m].nu for m in p.material])
     k = np.array([mats[m].k for m in p.material])
     al = np.array([mats[m].alpha for m in p.material])
-    Tn = np.where(active, T, scene.t_cold)
+    # an unsolved sphere (a rattler) at its smallest radius between the wall temperatures
+    lo, hi = min(scene.t_cold, scene.t_hot), max(scene.t_cold, scene.t_hot)
+    Tn = np.where(active, T, np.where(al >= 0, lo, hi))
     R = p.radii * (1 + al * (Tn - scene.t_ref))
     H = (1 - scene.strain) * p.H0
     force = np.zeros((N, 3))

@@ -68,13 +68,13 @@ def test_the_minimisation_never_lets_a_pair_close_unseen():
 
 def test_an_unsolved_sphere_left_grazing_a_solved_one_is_moved_out_and_the_rest_stay(solved):
     # the minimisation's tolerance can leave a rattler touching a neighbour by ~1e-12 m: enough heat from a
-    # hot solved sphere into the rattler (judged at t_cold) to fail the completeness test (seen on a
+    # hot solved sphere into the rattler (judged at its smallest radius, t_cold here) to fail the completeness test (seen on a
     # 100-sphere packing without expansion); the rattler is moved out, the solved spheres stay
     s, r = solved
     model = sv.build_model(s)
     x, T = (np.array(v, dtype=float) for v in r.state)
     active = np.isfinite(T)
-    Tv = np.where(active, T, model.t_cold)
+    Tv = sv.mechanical_temperatures(model, T, active)
     rattler = int(r.rattlers[0])
     ev = nw.evaluate(model, nw.search(model, x, Tv, 2e-4), x, Tv)  # neighbours within 0.2 R
     mine = ((ev.cs.i == rattler) & active[ev.cs.j]) | ((ev.cs.j == rattler) & active[ev.cs.i])
@@ -91,9 +91,10 @@ def test_an_unsolved_sphere_left_grazing_a_solved_one_is_moved_out_and_the_rest_
 
 def test_a_sphere_that_its_own_temperature_makes_grazing_does_not_stall_the_contact_set():
     # 30 spheres cooled by 100 K at strain 0.03: one sphere is held only by contacts that go grazing when it is
-    # solved (it cools with the packing) and overlap again when it is not (judged at t_cold); the search-and-solve
-    # passes flipped it in and out until "the contact set did not settle". The inner answer with it solved is
-    # the equilibrium, and passes the verifier and the residual written apart from the engine
+    # solved (it cools with the packing); judged at t_cold when unsolved (the first convention), it overlapped
+    # again and the search-and-solve passes flipped it in and out until "the contact set did not settle". Now an
+    # unsolved sphere is judged at its smallest radius (200 K here) and the answer passes the verifier and the
+    # residual written apart from the engine, which judges rattlers the same way
     from thermoopt.packing.random import random_packing
 
     p = random_packing(30, 1e-3, spread=0.2, seed=1, method="relax")

@@ -48,7 +48,7 @@ def test_above_the_size_bound_no_eigenvalue_is_computed_and_no_search_is_made(mo
     x, T = sv.start_state(model)
     a = sv.solve_network(model, x, T, "staggered", 1e-10, 50, [])
     solved = int(np.count_nonzero(a.active)) * len(model.axes)
-    Tm = np.where(a.active, a.T, model.t_cold)
+    Tm = sv.mechanical_temperatures(model, a.T, a.active)
     assert sv.lowest_mode(model, a.x, Tm, a.active)[0] is not None
     monkeypatch.setattr(sv, "STABILITY_MAX_DOF", solved - 1)
     searches = []

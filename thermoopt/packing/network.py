@@ -79,6 +79,27 @@ class Model(WallLoad):
         """R_i (m) at temperatures T, eq. (8)."""
         return laws.expanded_radius(self.R_ref, self.alpha, T, self.t_ref)
 
+    def radius_extreme_temperatures(self, largest: bool) -> np.ndarray:
+        """(N,) K: the wall temperature at which each sphere is largest (or smallest). A radius is linear in
+        T and a steady state's temperatures lie between the walls', so these bound every sphere's size."""
+        lo, hi = sorted((self.t_cold, self.t_hot))
+        grows = self.alpha >= 0
+        return np.where(grows == largest, hi, lo).astype(float)
+
+    def unsolved_temperatures(self) -> np.ndarray:
+        """(N,) K at which a sphere left unsolved (a rattler) is judged: its smallest radius.
+
+        A sphere that touches nothing conducts nothing, so any temperature is
+        steady for it and MODEL.md gives it none; it is a rattler if at some
+        steady temperature it touches nothing resolvable, and its smallest
+        radius is the witness. (Judged at t_cold instead, as before, a cooled
+        packing's rattler is at its largest: a sphere that its own
+        temperature shrinks out of its contacts touched again once dropped,
+        and the contact-set passes flipped it in and out.) Heated packings
+        of expanding spheres: t_cold, as before.
+        """
+        return self.radius_extreme_temperatures(largest=False)
+
     def wall_temperature(self, kind: str) -> float:
         return self.t_cold if kind == "cold" else self.t_hot
 

@@ -425,9 +425,9 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
 
 
 def mechanical_temperatures(model: nw.Model, T: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """The temperatures (K) the mechanics sees: the solved spheres' own, t_cold for the unsolved ones
-    (the verifier's convention for spheres that have no temperature)."""
-    return np.where(active, T, model.t_cold)
+    """The temperatures (K) the mechanics sees: the solved spheres' own, the unsolved ones' at their smallest
+    radius (``Model.unsolved_temperatures``: the verifier's convention for spheres that have no temperature)."""
+    return np.where(active, T, model.unsolved_temperatures())
 
 
 
@@ -437,13 +437,13 @@ LOOSE = ("no closed load path: the packing is loose at this strain (with every s
 
 def clear_unsolved(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarray,
                    passes: int = CLEAR_PASSES) -> np.ndarray:
-    """Centres (m) with each unsolved sphere moved out of the overlaps it still has (T: K, unsolved at t_cold).
+    """Centres (m) with each unsolved sphere moved out of the overlaps it still has (T: K; unsolved spheres at their smallest radius).
 
     A sphere not joined to the walls carries nothing, and any place in its
     cage is its equilibrium; the minimisation leaves it touching a neighbour
     by the overlap its stopping tolerance allows (a random packing without
     expansion: 4e-12 m, 2.5e-8 N, but 8e-5 W of heat from a solved sphere at
-    354 K into the rattler, which is held at t_cold). Moving it out along the
+    354 K into the rattler, which is held at its smallest radius). Moving it out along the
     contact normals places it where the exact minimisation would (a rattler
     touches nothing); the solved spheres are not moved. Overlaps that the
     passes do not clear are left for the verifier to judge.
@@ -470,25 +470,22 @@ def clear_unsolved(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.nda
     return x
 
 
-def largest_radii_temperatures(model: nw.Model) -> np.ndarray:
-    """(N,) K: the wall temperature at which each sphere is largest (a radius is linear in T, and a steady
-    state's temperatures lie between the walls')."""
-    return np.where(model.alpha >= 0, max(model.t_cold, model.t_hot), min(model.t_cold, model.t_hot)).astype(float)
-
-
 def prove_loose(model, x, tol, max_iter):
     """(relaxed centres, loose): minimise the energy with every sphere free and every radius at its largest.
 
     Temperatures stay between the wall temperatures, and a radius is linear
-    in T, so each sphere is largest at one of them. If the packing carries no
-    force on the hot wall even then, no temperature field makes it carry
-    load: "loose" is then a fact, not a guess from a failed solve.
+    in T, so each sphere is largest at one of them. If no chain of contacts
+    above grazing (``grazing_overlap``) joins the walls even then, no
+    temperature field makes it carry load: "loose" is then a fact, not a
+    guess from a failed solve.
     """
-    T_big = largest_radii_temperatures(model)
+    T_big = model.radius_extreme_temperatures(largest=True)
     x, _ = minimise(model, x, T_big, np.ones(model.n, bool), MINIMISED, max_iter)
     ev = nw.evaluate(model, nw.search(model, x, T_big, 0.0), x, T_big)
-    hot = np.asarray(model.walls, dtype=object)[ev.cs.wall_kind] == "hot" if len(ev.cs.wall_i) else np.zeros(0, bool)
-    return x, not float(ev.w_F[hot].sum()) > 0
+    # load is what the solve resolves: spheres left on the hot wall by grazing overlaps (1e-13 m, 1e-10 N on a
+    # relaxed random packing that does not reach it) carry nothing, and counting them sent the solve on to a
+    # load path that wall_connected, with the same bound, could not find
+    return x, not walls_joined(model, ev, grazing_overlap(model, tol))
 
 
 def _load_path(model, x, T, tol, max_iter, method, iterations, span: bool = False) -> np.ndarray:
@@ -501,7 +498,7 @@ def _load_path(model, x, T, tol, max_iter, method, iterations, span: bool = Fals
     if not keep.any() or (span and not walls_joined(model, ev, gmin)):
         _, loose = prove_loose(model, x, tol, max_iter)
         if loose:
-            raise ContactLost(LOOSE, method=method, iterations=iterations)
+            raise ContactLost(LOOSE, method=method, iterations=iterations, loose=True)
         raise ContactLost("no closed load path at the temperatures of the solve: minimising the elastic energy "
                           "there lets every sphere go (at its largest radii the packing would carry load; it opens "
                           "as it cools)", method=method, iterations=iterations)
@@ -509,7 +506,7 @@ def _load_path(model, x, T, tol, max_iter, method, iterations, span: bool = Fals
 
 
 def lowest_mode(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarray):
-    """``stiffness_eigen`` at centres x (m) and frozen temperatures T (K, t_cold for the unsolved spheres) over
+    """``stiffness_eigen`` at centres x (m) and frozen temperatures T (K; the unsolved spheres at their smallest radius) over
     the solved spheres ``active``, on the closed contacts only.
 
     The one place the stability eigenvalue is computed: ``leave_saddle`` at the end of the inner solve and
@@ -564,7 +561,7 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
 
     1. minimise the energy at the current temperatures (every sphere movable,
        so that rattlers are pushed out of contact rather than frozen into
-       their neighbours' way; unsolved ones at t_cold);
+       their neighbours' way; unsolved ones at their smallest radius);
     2. take the coupled Newton step (positions and temperatures of the solved
        spheres, the full Jacobian: it carries the mechanics' response to T);
     3. re-minimise from the stepped state and accept the step if the coupled
@@ -607,7 +604,7 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
             if last is not None:
                 # start from the last trial's minimum, moved back by the part of the step this one does not take:
                 # what made that trial relax (a new solved set changes the radii of the spheres the mechanics
-                # holds at t_cold) is the same here, and each trial at 10,000 spheres spent 350 iterations, 25 s,
+                # holds at their smallest radius) is the same here, and each trial at 10,000 spheres spent 350 iterations, 25 s,
                 # relaxing it again from the stepped centres
                 xt = last[1] + (xt - last[0])
             xt, k = minimise(model, xt, mechanical_temperatures(model, Tt, active), everyone, MINIMISED, max_iter)
@@ -664,11 +661,11 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
             # the start joins nothing to the walls; that is a verdict only if the minimised packing agrees
             x_free, loose = prove_loose(model, x, tol, max_iter)
             if loose:
-                raise ContactLost(LOOSE, method=method, iterations=iterations)
+                raise ContactLost(LOOSE, method=method, iterations=iterations, loose=True)
             # it holds with every sphere at its largest, not at the start's temperatures: start there, loaded,
             # and let the heat balance decide whether it cools out of contact (from the start's temperatures
             # a cooled lattice has no load path to solve on: 'no sphere joined', where the answer is ContactLost)
-            x, T = x_free, largest_radii_temperatures(model)
+            x, T = x_free, model.radius_extreme_temperatures(largest=True)
             active = wall_connected(model, nw.evaluate(model, nw.search(model, x, T, 0.0), x, T), gmin)
             if not active.any():
                 raise ConvergenceError(f"{method}: no sphere is joined to the walls at the start, though the "
@@ -677,15 +674,15 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
         cs = nw.search(model, x, T, margin, active)
         x, T, active, cs, k, lam = _inner(model, cs, active, x, T, method, tol, max_iter, notes)
         iterations += k
-        # unsolved spheres at t_cold, as the verifier sees them: judged at another temperature, a sphere dropped
+        # unsolved spheres at their smallest radius, as the verifier sees them: judged larger, a sphere dropped
         # for grazing contacts would grow back into them and be solved again, pass after pass
         Tv = mechanical_temperatures(model, T, active)
         ev = nw.evaluate(model, nw.search(model, x, Tv, 0.0), x, Tv)
         new_active = wall_connected(model, ev, gmin)
         missing = closed_keys(model, ev, active) - cs.keys(model)
-        # a sphere held only by contacts that its own temperature makes grazing can flip: solved, it cools (or
-        # heats) out of them and is dropped; dropped, it is judged at t_cold and touches again, and the inner
-        # solve, which finds the load path afresh, solves it again. The same pair of sets twice is that cycle;
+        # a sphere held only by grazing contacts can still flip (its radius cannot: unsolved it is at its
+        # smallest): solved, the minimisation moves it out of them and it is dropped; dropped, the next
+        # minimisation moves it back, and the inner solve, which finds the load path afresh, solves it again. The same pair of sets twice is that cycle;
         # the inner solve's answer, with the sphere solved, balances every sphere (its grazing contacts carry
         # less than the solve resolves), so it is the answer, provided that it carries load and only drops spheres
         # (a cycle through a state with no load path is the solve failing, which continuation then takes up)
@@ -713,7 +710,7 @@ def _eigenvalue(model: nw.Model, answer: Answer) -> float | None:
 def stability(model: nw.Model, answer: Answer) -> float | None:
     """Lowest eigenvalue of the stiffness at frozen temperatures over the solved spheres, relative to the
     largest diagonal entry (zero modes give ~0); None when the packing is too large to check."""
-    lam, _ = lowest_mode(model, answer.x, np.where(answer.active, answer.T, model.t_cold), answer.active)
+    lam, _ = lowest_mode(model, answer.x, mechanical_temperatures(model, answer.T, answer.active), answer.active)
     return lam
 
 
@@ -875,8 +872,11 @@ def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
     path = "strain" if mode == "strain" else ("dT" if mode in ("auto", "dT") and scene.dT != 0 else None)
     try:
         return _attempt(scene, model, x, T, opts, order)
-    except ContactLost:
-        if path is None:
+    except ContactLost as exc:
+        # loose at the scene's largest radii is a verdict on the scene; a path would only end the same way, or,
+        # from a start that the scene's heating closes later (dT = 0), in a solver failure (a random packing 2 %
+        # too tall for its walls: a minimisation creeping to its budget on the strain path)
+        if path is None or exc.info.get("loose"):
             raise
         first = "contact lost"
     except ConvergenceError as exc:
@@ -887,7 +887,18 @@ def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
         a = continuation_strain(scene, opts, order)
         a.notes.append(f"direct solve failed ({first}); continued in strain from a larger one")
     else:
-        a = continuation_dT(scene, opts, order)
+        try:
+            a = continuation_dT(scene, opts, order)
+        except ContactLost as exc:
+            if not exc.info.get("path_start"):
+                raise
+            # loose at dT = 0, a packing that the scene's heating closes has no dT path to follow: follow the
+            # strain at the scene's temperatures instead (120 relaxed random spheres at strain 0.005: loose at
+            # 300 K, loaded at 500 K, where the direct solve's minimisation creeps to its budget)
+            a = continuation_strain(scene, opts, order)
+            a.notes.append(f"direct solve failed ({first}) and the packing is loose at dT = 0; continued in "
+                           f"strain from a larger one")
+            return a
         a.notes.append(f"direct solve failed ({first}); continued in dT from dT = 0")
     return a
 
@@ -938,6 +949,12 @@ MIN_STEP = 1 / 64
 #: tolerance meets the rounding of forces 1e4 times below the scale, and the extrapolation over the
 #: remaining (F/F0)^(2/3) = 2e-3 of the last step is exact to far better than the step.
 LOSS_NEAR, OPENING_GAP, OPENING_FORCE = 1.0, 1e-7, 1e-4
+#: A path whose solves fail once its hot-wall force is below LET_GO of its start, still falling and
+#: extrapolated to zero before the path's end, is letting go: a disordered network does not open contact by
+#: contact, as the per-contact extrapolation of ``_opening`` assumes, but in rearrangements that the solver
+#: cannot follow into an unloaded packing (120 relaxed random spheres cooled at strain 0.002: the last solved
+#: state carried 2e-4 of the start's force, 0.3 K before the extrapolated opening).
+LET_GO = 1e-3
 
 
 def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tuple, name: str) -> Answer:
@@ -947,11 +964,17 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
     """
     model0 = model_at(0.0)
     x, T = start_state(model0)
-    a = _attempt(scene, model0, x, T, opts, order)
+    try:
+        a = _attempt(scene, model0, x, T, opts, order)
+    except ContactLost as exc:
+        exc.info["path_start"] = True  # a verdict on where the path starts, not on the scene
+        raise
     F0 = F = hot_wall_force(model0, a)
     s, ds, m_a = 0.0, 0.25, model0
     last = None  # (s, model, answer, F) of the solved state before a
     frac = 0.5  # of the distance to an extrapolated opening, per approach step
+    branched = False  # whether the path has gone on from an equilibrium of another branch (once at most)
+    path_notes: list[str] = []  # what the path did that its answer should say (each step's answer is new)
     while s < 1.0:
         s_next = min(1.0, s + ds)
         near = _opening_s(last, (s, F), F0)
@@ -975,18 +998,49 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
                 ds /= 2
                 if ds >= MIN_STEP:
                     continue
+                # a disordered packing has many equilibria, and the one followed can end where others go on
+                # (120 relaxed random spheres cooled at strain 0.002: the path from dT = 0 stalls at 292.2 K with
+                # 96 N, while solves from the affine start hold 131 N at 290 K and 110 N at 280 K): before giving
+                # the path up, once, go on from an equilibrium found from the affine start just past the stall
+                fresh = None if branched else _fresh_attempt(scene, m, opts, order)
+                branched = True
+                if fresh is not None:
+                    path_notes.append(f"continuation in {name}: the equilibrium followed from {label[0]} = "
+                                       f"{value_at(0.0):.6g}{label[1]} could not be followed past {label[0]} = "
+                                       f"{value_at(s):.6g}{label[1]}; the path went on from another one, solved "
+                                       f"from the affine start at {label[0]} = {value_at(s_next):.6g}{label[1]}")
+                    fresh.iterations += a.iterations
+                    a, s, m_a, last, F, ds = fresh, s_next, m, None, hot_wall_force(m, fresh), 2 * MIN_STEP
+                    continue
             where = f"{label[0]} = {value_at(s):.6g}{label[1]}"
             opening = _opening(last, (s, m_a, a, F), value_at, label) if last is not None else None
             explains = opening is not None and (approach or opening["s"] <= s_next + (s_next - s))
-            if explains and not opening["load_path_lost"]:
-                raise ConvergenceError(f"continuation in {name} stops at {where}: {opening['message']}, so the "
-                                       f"solver fails to follow a rearrangement ({exc})", reason="continuation",
-                                       iterations=a.iterations) from None
-            if explains:
+            s_zero = _opening_s(last, (s, F), math.inf)
+            # the force runs out before the path's end and within a step of the failed one, and beyond the last
+            # state either the minimisation frees every sphere (ContactLost: evidence, where the per-contact
+            # extrapolation may still see a few contacts joining the walls) or the force is a vanishing fraction
+            # of its start
+            letting_go = (s_zero is not None and s_zero <= min(1.0, s_next + (s_next - s))
+                          and (isinstance(exc, ContactLost) or F < LET_GO * F0))
+            if explains and opening["load_path_lost"]:
                 raise ContactLost(opening["message"] + f" (continuation in {name} from {label[0]} = "
                                   f"{value_at(0.0):.6g}{label[1]}, where F = {F0:.4g} N; no equilibrium found "
                                   f"beyond {where})", method="continuation", iterations=a.iterations,
                                   opening={k: v for k, v in opening.items() if k != "message"}) from None
+            if letting_go:
+                zero = f"{label[0]} = {value_at(s_zero):.6g}{label[1]}"
+                raise ContactLost(f"the load path opens at {zero} (where the hot-wall force, {F:.4g} N at {where}, "
+                                  f"{F / F0:.3g} of its start, reaches 0 by the F^(2/3) extrapolation of the last "
+                                  f"two solved states): the packing lets go as a whole, not contact by contact "
+                                  f"(continuation in {name} from {label[0]} = {value_at(0.0):.6g}{label[1]}, where "
+                                  f"F = {F0:.4g} N; no equilibrium found beyond {where}: {exc})",
+                                  method="continuation", iterations=a.iterations,
+                                  opening={"s": s_zero, "parameter": label[0], "value": value_at(s_zero),
+                                           "contacts": [], "load_path_lost": True}) from None
+            if explains:
+                raise ConvergenceError(f"continuation in {name} stops at {where}: {opening['message']}, so the "
+                                       f"solver fails to follow a rearrangement ({exc})", reason="continuation",
+                                       iterations=a.iterations) from None
             if isinstance(exc, ContactLost):
                 raise ContactLost(f"continuation in {name} stops at {where} (F = {F:.4g} N): {exc}",
                                   method="continuation", iterations=a.iterations) from None
@@ -1000,7 +1054,17 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
         F = hot_wall_force(m, a)
         ds = min(2 * ds, 0.5)
     a.method = "+".join(dict.fromkeys(order)) + f":continuation-{name}"
+    a.notes.extend(path_notes)
     return a
+
+
+def _fresh_attempt(scene, model: nw.Model, opts: dict, order: list[str]) -> Answer | None:
+    """``_attempt`` from the affine start (``start_state``) at ``model``'s load, or None if it fails."""
+    x, T = start_state(model)
+    try:
+        return _attempt(scene, model, x, T, opts, order)
+    except NoEquilibrium:
+        return None
 
 
 def _opening_s(last, now, F0: float) -> float | None:

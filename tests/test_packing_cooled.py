@@ -1,0 +1,141 @@
+"""Cooled and barely loaded packings: where the load path lets go, the solver says ContactLost or solves.
+
+The issue's check: every packing over strain x dT either solves or gives a correct ContactLost. Relaxed
+random packings cooled at small strains were where it did not: a rattler judged at t_cold (its largest
+radius in a cooled packing) flipped in and out of the contact set; a packing reaching the hot wall by
+grazing overlaps only was neither loose nor solvable; a network letting go as a whole was reported as a
+failure to follow contacts opening one by one.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import thermoopt
+from thermoopt.errors import ContactLost, ConvergenceError
+from thermoopt.packing import network as nw
+from thermoopt.packing import solver as sv
+from thermoopt.packing.random import random_packing
+from thermoopt.packing.scene import PackingScene
+
+from packing_helpers import brute_force_residual
+
+SS304 = "SS304"
+
+
+def _fcc(load):
+    return thermoopt.Scene.from_dict(
+        {"packing": {"lattice": "fcc", "cells": [1, 1, 2], "radius": 1e-3, "material": SS304}, "load": load})
+
+
+@pytest.mark.parametrize("t_hot", [200.0, 400.0])
+def test_an_unsolved_sphere_is_judged_at_its_smallest_radius_between_the_wall_temperatures(t_hot):
+    model = sv.build_model(_fcc({"strain": 0.002, "t_cold": 300.0, "t_hot": t_hot, "h_wall": 1e6}))
+    lo, hi = min(300.0, t_hot), max(300.0, t_hot)
+    assert np.all(model.unsolved_temperatures() == lo)  # SS304 expands: smallest at the cooler wall
+    assert np.all(model.radius_extreme_temperatures(largest=True) == hi)
+    T = np.full(model.n, 250.0)
+    active = np.arange(model.n) % 2 == 0
+    Tm = sv.mechanical_temperatures(model, T, active)
+    assert np.all(Tm[active] == 250.0) and np.all(Tm[~active] == lo)
+    # the radius a rattler is given is the smallest any steady temperature gives it
+    assert np.all(model.radii(Tm)[~active] <= model.radii(np.full(model.n, hi))[~active])
+
+
+def test_a_rattler_that_touches_only_at_the_warmer_wall_temperature_passes_completeness():
+    # a cooled fcc cell with one sphere left unsolved and moved until it overlaps a neighbour by less than its
+    # thermal shrinkage: judged at its smallest radius (t_hot here) it touches nothing, so the contact set is
+    # complete; judged at t_cold (the old convention) the same state was incomplete
+    from thermoopt.packing.verify import verify_packing
+
+    scene = _fcc({"strain": 0.002, "t_cold": 300.0, "t_hot": 200.0, "h_wall": 1e6})
+    r = thermoopt.solve(scene)
+    model = sv.build_model(scene)
+    x, T = (np.array(v, dtype=float) for v in r.state)
+    active = np.ones(model.n, bool)
+    k = 0
+    active[k] = False
+    Tl = sv.mechanical_temperatures(model, T, active)
+    ev = nw.evaluate(model, nw.search(model, x, Tl, 2e-4), x, Tl)  # neighbours within 0.2 R
+    mine = (ev.cs.i == k) | (ev.cs.j == k)
+    shrink = float(model.radii(np.full(model.n, 300.0))[k] - model.radii(Tl)[k])
+    # move the sphere so that its largest overlap at its smallest radius is -shrink / 2
+    c = int(np.flatnonzero(mine)[np.argmax(ev.gamma[mine])])
+    towards = ev.n[c] if ev.cs.i[c] == k else -ev.n[c]
+    x[k] -= towards * (ev.gamma[c] + 0.5 * shrink)
+    gmin = sv.grazing_overlap(model, 1e-10)
+    v = verify_packing(model, x, T, active, 1e-10, gmin)
+    assert "not solved" not in v.detail
+    Tc = np.where(active, T, 300.0)
+    evc = nw.evaluate(model, nw.search(model, x, Tc, 0.0), x, Tc)
+    touching = ((evc.cs.i == k) | (evc.cs.j == k)) & (evc.gamma > gmin)
+    assert touching.any()  # at t_cold it would overlap: the convention is what decides
+
+
+def test_a_packing_loose_at_dT_0_that_heating_closes_is_followed_in_strain():
+    # 120 relaxed spheres at strain 0.005: the direct solve's minimisation creeps to its budget at 300-500 K,
+    # and the dT path cannot start, the packing being loose at dT = 0 (that ContactLost was the answer, for a
+    # scene whose heating closes it). The strain path at the scene's temperatures solves it
+    p = random_packing(120, 1e-3, spread=0.2, seed=1, method="relax")
+    scene = PackingScene.from_packing(p, {"strain": 0.005, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e6})
+    r = thermoopt.solve(scene)
+    assert r.converged and r.force > 0 and r.method.endswith("continuation-strain")
+    assert any("loose at dT = 0" in w for w in r.warnings)
+    active = np.ones(scene.n, bool)
+    active[r.rattlers] = False
+    rF, rQ, _ = brute_force_residual(scene, r.x, r.T, active)
+    assert rF < 1e-8 and rQ < 1e-8
+
+
+def test_a_cooled_random_packing_that_lets_go_as_a_whole_is_contact_lost_at_a_located_opening():
+    # the stability map's random packing cooled at strain 5e-4: the continuation comes within a fraction of a
+    # kelvin of the opening its force extrapolates, and beyond it the minimisation frees every sphere, while
+    # the contacts' own extrapolations still saw some joining the walls; that was a ConvergenceError
+    p = random_packing(30, 1e-3, spread=0.2, seed=1, method="relax")
+    load = {"strain": 0.0005, "t_cold": 300.0, "t_hot": 100.0, "h_wall": 1e6}
+    make = lambda t_hot: PackingScene.from_packing(p, {**load, "t_hot": t_hot})  # noqa: E731
+    with pytest.raises(ContactLost) as err:
+        thermoopt.solve(make(100.0))
+    opening = err.value.info["opening"]
+    assert opening["load_path_lost"] and opening["parameter"] == "t_hot"
+    t_star = opening["value"]
+    assert 100.0 < t_star < 300.0
+    back = thermoopt.solve(make(t_star + 0.1 * (300.0 - t_star)))
+    full = thermoopt.solve(make(300.0))
+    assert back.converged and 0 < back.force < 0.1 * full.force
+
+
+def _stalling(real):
+    """A stand-in ``_attempt`` for an fcc cell: below 290 K every solve fails (the direct one at the target
+    too) until one from the affine start elsewhere has succeeded, as where a followed equilibrium ends."""
+    seen = {"fresh": None}
+
+    def attempt(scene_, model, x, T, opts, order):
+        affine = np.array_equal(x, sv.start_state(model)[0])
+        if model.t_hot < 290.0 and seen["fresh"] is None:
+            if not affine or model.t_hot == 250.0:
+                raise ConvergenceError("stand-in: the followed equilibrium ends here", reason="test")
+            seen["fresh"] = model.t_hot
+        return real(scene_, model, x, T, opts, order)
+
+    return attempt, seen
+
+
+def test_a_continuation_that_cannot_follow_its_equilibrium_goes_on_from_the_affine_start_once(monkeypatch):
+    # a disordered packing has many equilibria; where the one followed ends (every solve from its predictor
+    # fails) but a solve from the affine start succeeds, the path goes on from that one and says so. Stood in
+    # for here by an fcc cell whose solves are made to fail below 290 K
+    scene = _fcc({"strain": 0.002, "t_cold": 300.0, "t_hot": 250.0, "h_wall": 1e6})
+    plain = thermoopt.solve(scene)
+    real = sv._attempt
+    attempt, seen = _stalling(real)
+    monkeypatch.setattr(sv, "_attempt", attempt)
+    r = thermoopt.solve(scene)
+    assert r.converged and 250.0 < seen["fresh"] < 290.0
+    assert any("went on from another one" in w for w in r.warnings)
+    assert r.force == pytest.approx(plain.force, rel=1e-8)  # an fcc cell has one equilibrium here
+    # once only: with no equilibrium from the affine start either, the path is given up
+    monkeypatch.setattr(sv, "_attempt", _stalling(real)[0])
+    monkeypatch.setattr(sv, "_fresh_attempt", lambda *a: None)
+    with pytest.raises(ConvergenceError, match="continuation in dT stops"):
+        thermoopt.solve(scene)
