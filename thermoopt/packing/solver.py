@@ -890,7 +890,10 @@ def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
         try:
             a = continuation_dT(scene, opts, order)
         except ContactLost as exc:
-            if not exc.info.get("path_start"):
+            # loose at dT = 0 is loose at the scene's largest radii too unless heating makes some sphere larger
+            # (cooled scenes: their largest radii are t_cold's, and the verdict stands)
+            if not exc.info.get("path_start") or np.all(model.radius_extreme_temperatures(largest=True)
+                                                        == scene.t_cold):
                 raise
             # loose at dT = 0, a packing that the scene's heating closes has no dT path to follow: follow the
             # strain at the scene's temperatures instead (120 relaxed random spheres at strain 0.005: loose at
