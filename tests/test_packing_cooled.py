@@ -139,3 +139,13 @@ def test_a_continuation_that_cannot_follow_its_equilibrium_goes_on_from_the_affi
     monkeypatch.setattr(sv, "_fresh_attempt", lambda *a: None)
     with pytest.raises(ConvergenceError, match="continuation in dT stops"):
         thermoopt.solve(scene)
+
+
+def test_a_barely_jammed_packing_that_lets_go_of_its_loaded_minimum_is_contact_lost():
+    # 120 relaxed spheres at strain 0.002, dT = 0: the solve let go, the packing at its largest radii (the same
+    # here) minimised to a loaded state, the solve let go of that again, and so on for 12 passes ("the contact
+    # set did not settle"). A loaded saddle is now left downhill before it counts, and a second let-go ends it
+    p = random_packing(120, 1e-3, spread=0.2, seed=3, method="relax")
+    scene = PackingScene.from_packing(p, {"strain": 0.002, "t_cold": 300.0, "t_hot": 300.0, "h_wall": 1e6})
+    with pytest.raises(ContactLost, match="no closed load path"):
+        thermoopt.solve(scene, continuation="none")

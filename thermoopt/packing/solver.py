@@ -435,6 +435,10 @@ LOOSE = ("no closed load path: the packing is loose at this strain (with every s
          "radius between the wall temperatures, minimising the elastic energy leaves no force on the hot wall)")
 
 
+LETS_GO = ("no closed load path at the temperatures of the solve: minimising the elastic energy there lets every "
+           "sphere go (at its largest radii the packing would carry load; it opens as it cools)")
+
+
 def clear_unsolved(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarray,
                    passes: int = CLEAR_PASSES) -> np.ndarray:
     """Centres (m) with each unsolved sphere moved out of the overlaps it still has (T: K; unsolved spheres at their smallest radius).
@@ -480,12 +484,22 @@ def prove_loose(model, x, tol, max_iter):
     guess from a failed solve.
     """
     T_big = model.radius_extreme_temperatures(largest=True)
-    x, _ = minimise(model, x, T_big, np.ones(model.n, bool), MINIMISED, max_iter)
-    ev = nw.evaluate(model, nw.search(model, x, T_big, 0.0), x, T_big)
-    # load is what the solve resolves: spheres left on the hot wall by grazing overlaps (1e-13 m, 1e-10 N on a
-    # relaxed random packing that does not reach it) carry nothing, and counting them sent the solve on to a
-    # load path that wall_connected, with the same bound, could not find
-    return x, not walls_joined(model, ev, grazing_overlap(model, tol))
+    everyone, gmin = np.ones(model.n, bool), grazing_overlap(model, tol)
+    for _ in range(MAX_ESCAPES + 1):
+        x, _ = minimise(model, x, T_big, everyone, MINIMISED, max_iter)
+        ev = nw.evaluate(model, nw.search(model, x, T_big, 0.0), x, T_big)
+        # load is what the solve resolves: spheres left on the hot wall by grazing overlaps (1e-13 m, 1e-10 N
+        # on a relaxed random packing that does not reach it) carry nothing, and counting them sent the solve on
+        # to a load path that wall_connected, with the same bound, could not find
+        if not walls_joined(model, ev, gmin):
+            return x, True
+        # a minimisation stops at any point of zero force: a loaded saddle is no evidence of load (120 relaxed
+        # random spheres at dT = 0: the solve, leaving that saddle, let go, and the passes went back to it)
+        left, _ = leave_saddle(model, x, T_big, wall_connected(model, ev, gmin))
+        if left is None:
+            return x, False
+        x = left
+    return x, False
 
 
 def _load_path(model, x, T, tol, max_iter, method, iterations, span: bool = False) -> np.ndarray:
@@ -499,9 +513,7 @@ def _load_path(model, x, T, tol, max_iter, method, iterations, span: bool = Fals
         _, loose = prove_loose(model, x, tol, max_iter)
         if loose:
             raise ContactLost(LOOSE, method=method, iterations=iterations, loose=True)
-        raise ContactLost("no closed load path at the temperatures of the solve: minimising the elastic energy "
-                          "there lets every sphere go (at its largest radii the packing would carry load; it opens "
-                          "as it cools)", method=method, iterations=iterations)
+        raise ContactLost(LETS_GO, method=method, iterations=iterations)
     return keep
 
 
@@ -655,13 +667,21 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
     gmin = grazing_overlap(model, tol)
     ev = nw.evaluate(model, nw.search(model, x, T, 0.0), x, T)
     active = wall_connected(model, ev, gmin)
-    last = None
+    last, restarted = None, False
     for outer in range(MAX_OUTER):
         if not active.any():
             # the start joins nothing to the walls; that is a verdict only if the minimised packing agrees
             x_free, loose = prove_loose(model, x, tol, max_iter)
             if loose:
                 raise ContactLost(LOOSE, method=method, iterations=iterations, loose=True)
+            if restarted:
+                # the solve let go of the loaded minimum once already, and the passes would only go back to it
+                # (120 relaxed random spheres at dT = 0: "the contact set did not settle" in 12 such passes)
+                raise ContactLost("no closed load path: from the loaded minimum of the packing at its largest radii "
+                                  "the solve lets every sphere go, twice (a barely jammed packing: that minimum is "
+                                  "not held at the temperatures of the solve)", method=method,
+                                  iterations=iterations)
+            restarted = True
             # it holds with every sphere at its largest, not at the start's temperatures: start there, loaded,
             # and let the heat balance decide whether it cools out of contact (from the start's temperatures
             # a cooled lattice has no load path to solve on: 'no sphere joined', where the answer is ContactLost)
@@ -870,19 +890,30 @@ def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
     T = _fill_T(model, x, T)
     mode = opts["continuation"]
     path = "strain" if mode == "strain" else ("dT" if mode in ("auto", "dT") and scene.dT != 0 else None)
+    proven = None  # the direct solve's proof that the packing is loose, which a path only locates
     try:
         return _attempt(scene, model, x, T, opts, order)
     except ContactLost as exc:
-        # loose at the scene's largest radii is a verdict on the scene; a path would only end the same way, or,
-        # from a start that the scene's heating closes later (dT = 0), in a solver failure (a random packing 2 %
-        # too tall for its walls: a minimisation creeping to its budget on the strain path)
-        if path is None or exc.info.get("loose"):
+        if path is None:
             raise
-        first = "contact lost"
+        first, proven = "contact lost", (exc if exc.info.get("loose") else None)
     except ConvergenceError as exc:
         if path is None:
             raise
         first = str(exc)
+    try:
+        return _follow_path(scene, model, opts, order, path, first)
+    except ConvergenceError:
+        # loose at the scene's largest radii is a verdict on the scene; the path would have located where it
+        # opens, and failing to is no answer (a random packing 2 % too tall for its walls: a minimisation
+        # creeping to its budget on the strain path)
+        if proven is not None:
+            raise proven from None
+        raise
+
+
+def _follow_path(scene, model: nw.Model, opts: dict, order: list[str], path: str, first: str) -> Answer:
+    """The continuation ``path`` (strain or dT) after a direct solve that failed with ``first``."""
     if path == "strain":
         a = continuation_strain(scene, opts, order)
         a.notes.append(f"direct solve failed ({first}); continued in strain from a larger one")
@@ -955,9 +986,10 @@ LOSS_NEAR, OPENING_GAP, OPENING_FORCE = 1.0, 1e-7, 1e-4
 #: A path whose solves fail once its hot-wall force is below LET_GO of its start, still falling and
 #: extrapolated to zero before the path's end, is letting go: a disordered network does not open contact by
 #: contact, as the per-contact extrapolation of ``_opening`` assumes, but in rearrangements that the solver
-#: cannot follow into an unloaded packing (120 relaxed random spheres cooled at strain 0.002: the last solved
-#: state carried 2e-4 of the start's force, 0.3 K before the extrapolated opening).
-LET_GO = 1e-3
+#: cannot follow into an unloaded packing (120 relaxed random spheres cooled at strain 0.002, from process to
+#: process: the last solved state carried 1e-4 to 1.1e-3 of the start's force, 0.3-1 K before the extrapolated
+#: opening and 4 K before the scene's t_hot).
+LET_GO = 1e-2
 
 
 def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tuple, name: str) -> Answer:
@@ -1019,11 +1051,12 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
             opening = _opening(last, (s, m_a, a, F), value_at, label) if last is not None else None
             explains = opening is not None and (approach or opening["s"] <= s_next + (s_next - s))
             s_zero = _opening_s(last, (s, F), math.inf)
-            # the force runs out before the path's end and within a step of the failed one, and beyond the last
-            # state either the minimisation frees every sphere (ContactLost: evidence, where the per-contact
+            # the force runs out before the path's end, where the path was heading (approaching it, whose steps
+            # are fractions of the distance left) or within a step of the failed one, and beyond the last state
+            # either the minimisation frees every sphere (ContactLost: evidence, where the per-contact
             # extrapolation may still see a few contacts joining the walls) or the force is a vanishing fraction
             # of its start
-            letting_go = (s_zero is not None and s_zero <= min(1.0, s_next + (s_next - s))
+            letting_go = (s_zero is not None and s_zero <= 1.0 and (approach or s_zero <= s_next + (s_next - s))
                           and (isinstance(exc, ContactLost) or F < LET_GO * F0))
             if explains and opening["load_path_lost"]:
                 raise ContactLost(opening["message"] + f" (continuation in {name} from {label[0]} = "
