@@ -441,15 +441,16 @@ LETS_GO = ("no closed load path at the temperatures of the solve: minimising the
 
 def clear_unsolved(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarray,
                    passes: int = CLEAR_PASSES) -> np.ndarray:
-    """Centres (m) with each unsolved sphere moved out of the overlaps it still has (T: K; unsolved spheres at their smallest radius).
+    """Centres (m) with each unsolved sphere moved out of the overlaps it still has (T: K; the unsolved
+    spheres at their smallest radius).
 
     A sphere not joined to the walls carries nothing, and any place in its
     cage is its equilibrium; the minimisation leaves it touching a neighbour
     by the overlap its stopping tolerance allows (a random packing without
     expansion: 4e-12 m, 2.5e-8 N, but 8e-5 W of heat from a solved sphere at
-    354 K into the rattler, which is held at its smallest radius). Moving it out along the
-    contact normals places it where the exact minimisation would (a rattler
-    touches nothing); the solved spheres are not moved. Overlaps that the
+    354 K into the rattler, which is held at its smallest radius). Moving it
+    out along the contact normals places it where the exact minimisation
+    would (a rattler touches nothing); the solved spheres are not moved. Overlaps that the
     passes do not clear are left for the verifier to judge.
     """
     if active.all():
@@ -518,8 +519,8 @@ def _load_path(model, x, T, tol, max_iter, method, iterations, span: bool = Fals
 
 
 def lowest_mode(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.ndarray):
-    """``stiffness_eigen`` at centres x (m) and frozen temperatures T (K; the unsolved spheres at their smallest radius) over
-    the solved spheres ``active``, on the closed contacts only.
+    """``stiffness_eigen`` at centres x (m) and frozen temperatures T (K; the unsolved spheres at their smallest
+    radius) over the solved spheres ``active``, on the closed contacts only.
 
     The one place the stability eigenvalue is computed: ``leave_saddle`` at the end of the inner solve and
     ``stability`` after it build the same matrix and the same shift-invert (the shift counts the contacts per
@@ -616,8 +617,8 @@ def relaxed_newton(model, active, x, T, tol, max_iter, method="staggered"):
             if last is not None:
                 # start from the last trial's minimum, moved back by the part of the step this one does not take:
                 # what made that trial relax (a new solved set changes the radii of the spheres the mechanics
-                # holds at their smallest radius) is the same here, and each trial at 10,000 spheres spent 350 iterations, 25 s,
-                # relaxing it again from the stepped centres
+                # holds at their smallest radius) is the same here, and each trial at 10,000 spheres spent 350
+                # iterations, 25 s, relaxing it again from the stepped centres
                 xt = last[1] + (xt - last[0])
             xt, k = minimise(model, xt, mechanical_temperatures(model, Tt, active), everyone, MINIMISED, max_iter)
             last = (stepped, xt)
@@ -702,7 +703,8 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
         missing = closed_keys(model, ev, active) - cs.keys(model)
         # a sphere held only by grazing contacts can still flip (its radius cannot: unsolved it is at its
         # smallest): solved, the minimisation moves it out of them and it is dropped; dropped, the next
-        # minimisation moves it back, and the inner solve, which finds the load path afresh, solves it again. The same pair of sets twice is that cycle;
+        # minimisation moves it back, and the inner solve, which finds the load path afresh, solves it again.
+        # The same pair of sets twice is that cycle;
         # the inner solve's answer, with the sphere solved, balances every sphere (its grazing contacts carry
         # less than the solve resolves), so it is the answer, provided that it carries load and only drops spheres
         # (a cycle through a state with no load path is the solve failing, which continuation then takes up)
