@@ -144,8 +144,19 @@ def test_a_continuation_that_cannot_follow_its_equilibrium_goes_on_from_the_affi
 def test_a_barely_jammed_packing_that_lets_go_of_its_loaded_minimum_is_contact_lost():
     # 120 relaxed spheres at strain 0.002, dT = 0: the solve let go, the packing at its largest radii (the same
     # here) minimised to a loaded state, the solve let go of that again, and so on for 12 passes ("the contact
-    # set did not settle"). A loaded saddle is now left downhill before it counts, and a second let-go ends it
+    # set did not settle"). A second let-go from the loaded minimum now ends it
     p = random_packing(120, 1e-3, spread=0.2, seed=3, method="relax")
     scene = PackingScene.from_packing(p, {"strain": 0.002, "t_cold": 300.0, "t_hot": 300.0, "h_wall": 1e6})
     with pytest.raises(ContactLost, match="no closed load path"):
         thermoopt.solve(scene, continuation="none")
+
+
+def test_a_saddle_lattice_between_side_walls_cooled_near_its_opening_is_solved_not_called_loose():
+    # frictionless bcc carries load only on saddles; the loose proof must count a loaded saddle as load (leaving
+    # it downhill there, tried once, called this lattice loose at 227.6 K, where it carries 0.5 N)
+    scene = thermoopt.Scene.from_dict(
+        {"packing": {"lattice": "bcc", "cells": [2, 2, 2], "radius": 1e-3, "material": SS304, "sides": "walls"},
+         "load": {"strain": 0.002, "t_cold": 300.0, "t_hot": 227.6, "h_wall": 1e6}})
+    r = thermoopt.solve(scene)
+    assert r.converged and 0 < r.force < 1.0
+    assert any(w.startswith("unstable equilibrium") for w in r.warnings)

@@ -485,22 +485,14 @@ def prove_loose(model, x, tol, max_iter):
     guess from a failed solve.
     """
     T_big = model.radius_extreme_temperatures(largest=True)
-    everyone, gmin = np.ones(model.n, bool), grazing_overlap(model, tol)
-    for _ in range(MAX_ESCAPES + 1):
-        x, _ = minimise(model, x, T_big, everyone, MINIMISED, max_iter)
-        ev = nw.evaluate(model, nw.search(model, x, T_big, 0.0), x, T_big)
-        # load is what the solve resolves: spheres left on the hot wall by grazing overlaps (1e-13 m, 1e-10 N
-        # on a relaxed random packing that does not reach it) carry nothing, and counting them sent the solve on
-        # to a load path that wall_connected, with the same bound, could not find
-        if not walls_joined(model, ev, gmin):
-            return x, True
-        # a minimisation stops at any point of zero force: a loaded saddle is no evidence of load (120 relaxed
-        # random spheres at dT = 0: the solve, leaving that saddle, let go, and the passes went back to it)
-        left, _ = leave_saddle(model, x, T_big, wall_connected(model, ev, gmin))
-        if left is None:
-            return x, False
-        x = left
-    return x, False
+    x, _ = minimise(model, x, T_big, np.ones(model.n, bool), MINIMISED, max_iter)
+    ev = nw.evaluate(model, nw.search(model, x, T_big, 0.0), x, T_big)
+    # load is what the solve resolves: spheres left on the hot wall by grazing overlaps (1e-13 m, 1e-10 N on a
+    # relaxed random packing that does not reach it) carry nothing, and counting them sent the solve on to a
+    # load path that wall_connected, with the same bound, could not find. A loaded saddle counts as load: the
+    # frictionless sc and bcc lattices carry load only on saddles, which the solver reports (with a warning),
+    # and leaving it downhill here called them loose
+    return x, not walls_joined(model, ev, grazing_overlap(model, tol))
 
 
 def _load_path(model, x, T, tol, max_iter, method, iterations, span: bool = False) -> np.ndarray:
