@@ -121,7 +121,7 @@ def _stalling(real):
     return attempt, seen
 
 
-def test_a_continuation_that_cannot_follow_its_equilibrium_goes_on_from_the_affine_start_once(monkeypatch):
+def test_a_continuation_that_cannot_follow_its_equilibrium_goes_on_from_the_affine_start(monkeypatch):
     # a disordered packing has many equilibria; where the one followed ends (every solve from its predictor
     # fails) but a solve from the affine start succeeds, the path goes on from that one and says so. Stood in
     # for here by an fcc cell whose solves are made to fail below 290 K
@@ -134,11 +134,13 @@ def test_a_continuation_that_cannot_follow_its_equilibrium_goes_on_from_the_affi
     assert r.converged and 250.0 < seen["fresh"] < 290.0
     assert any("went on from another one" in w for w in r.warnings)
     assert r.force == pytest.approx(plain.force, rel=1e-8)  # an fcc cell has one equilibrium here
-    # once only: with no equilibrium from the affine start either, the path is given up
+    # with no equilibrium from the affine start either, the path is given up, and the error says that the
+    # solve from there let go
     monkeypatch.setattr(sv, "_attempt", _stalling(real)[0])
-    monkeypatch.setattr(sv, "_fresh_attempt", lambda *a: None)
-    with pytest.raises(ConvergenceError, match="continuation in dT stops"):
+    monkeypatch.setattr(sv, "_fresh_attempt", lambda *a: (None, ContactLost("stand-in: it lets go")))
+    with pytest.raises(ConvergenceError, match="continuation in dT stops") as err:
         thermoopt.solve(scene)
+    assert "from the affine start at t_hot" in str(err.value) and "may collapse there" in str(err.value)
 
 
 def test_a_barely_jammed_packing_that_lets_go_of_its_loaded_minimum_is_contact_lost():

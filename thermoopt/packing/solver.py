@@ -984,6 +984,8 @@ LOSS_NEAR, OPENING_GAP, OPENING_FORCE = 1.0, 1e-7, 1e-4
 #: process: the last solved state carried 1e-4 to 1.1e-3 of the start's force, 0.3-1 K before the extrapolated
 #: opening and 4 K before the scene's t_hot).
 LET_GO = 1e-2
+#: Stalls of one path at which it tries the equilibrium found from the affine start (``_follow``).
+MAX_BRANCHES = 2
 
 
 def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tuple, name: str) -> Answer:
@@ -1002,8 +1004,9 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
     s, ds, m_a = 0.0, 0.25, model0
     last = None  # (s, model, answer, F) of the solved state before a
     frac = 0.5  # of the distance to an extrapolated opening, per approach step
-    branched = False  # whether the path has gone on from an equilibrium of another branch (once at most)
+    branched = 0  # stalls at which the path has tried an equilibrium of another branch (MAX_BRANCHES at most)
     path_notes: list[str] = []  # what the path did that its answer should say (each step's answer is new)
+    fresh_failures: list = []  # (parameter value, error) of the solve from the affine start, if it failed
     while s < 1.0:
         s_next = min(1.0, s + ds)
         near = _opening_s(last, (s, F), F0)
@@ -1030,9 +1033,14 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
                 # a disordered packing has many equilibria, and the one followed can end where others go on
                 # (120 relaxed random spheres cooled at strain 0.002: the path from dT = 0 stalls at 292.2 K with
                 # 96 N, while solves from the affine start hold 131 N at 290 K and 110 N at 280 K): before giving
-                # the path up, once, go on from an equilibrium found from the affine start just past the stall
-                fresh = None if branched else _fresh_attempt(scene, m, opts, order)
-                branched = True
+                # the path up, go on from an equilibrium found from the affine start just past the stall (at most
+                # MAX_BRANCHES times: each costs a direct solve)
+                fresh = None
+                if branched < MAX_BRANCHES:
+                    branched += 1
+                    fresh, failed = _fresh_attempt(scene, m, opts, order)
+                    if failed is not None:
+                        fresh_failures.append((s_next, failed))
                 if fresh is not None:
                     path_notes.append(f"continuation in {name}: the equilibrium followed from {label[0]} = "
                                        f"{value_at(0.0):.6g}{label[1]} could not be followed past {label[0]} = "
@@ -1074,9 +1082,13 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
             if isinstance(exc, ContactLost):
                 raise ContactLost(f"continuation in {name} stops at {where} (F = {F:.4g} N): {exc}",
                                   method="continuation", iterations=a.iterations) from None
+            # where the solve from the affine start let go too, say so: a barely jammed packing may collapse there
+            other = "".join(f"; from the affine start at {label[0]} = {value_at(v):.6g}{label[1]} the solve lets "
+                            f"every sphere go (a barely jammed packing may collapse there)"
+                            for v, e in fresh_failures if isinstance(e, ContactLost))
             raise ConvergenceError(f"continuation in {name} stops at {where} with the hot-wall force still "
                                    f"{F:.4g} N ({F / F0:.3g} of its start) and no contact about to open: the solver "
-                                   f"fails there ({exc}), which is no proof that the load path opens",
+                                   f"fails there ({exc}), which is no proof that the load path opens{other}",
                                    reason="continuation", iterations=a.iterations) from None
         b.iterations += a.iterations
         last, frac = (s, m_a, a, F), 0.5
@@ -1088,13 +1100,14 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
     return a
 
 
-def _fresh_attempt(scene, model: nw.Model, opts: dict, order: list[str]) -> Answer | None:
-    """``_attempt`` from the affine start (``start_state``) at ``model``'s load, or None if it fails."""
+def _fresh_attempt(scene, model: nw.Model, opts: dict, order: list[str]) -> tuple[Answer | None, Exception | None]:
+    """(answer, None) of ``_attempt`` from the affine start (``start_state``) at ``model``'s load, or (None,
+    its error)."""
     x, T = start_state(model)
     try:
-        return _attempt(scene, model, x, T, opts, order)
-    except NoEquilibrium:
-        return None
+        return _attempt(scene, model, x, T, opts, order), None
+    except NoEquilibrium as exc:
+        return None, exc
 
 
 def _opening_s(last, now, F0: float) -> float | None:
