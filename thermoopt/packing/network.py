@@ -100,6 +100,11 @@ class Model(WallLoad):
         """
         return self.radius_extreme_temperatures(largest=False)
 
+    def judged_temperatures(self, T: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """(N,) K: the solved spheres' own T, the unsolved ones' ``unsolved_temperatures`` (the one convention
+        of the verifier, the mechanics and the contact-set passes)."""
+        return np.where(active, T, self.unsolved_temperatures())
+
     def wall_temperature(self, kind: str) -> float:
         return self.t_cold if kind == "cold" else self.t_hot
 

@@ -427,7 +427,7 @@ def minimise(model: nw.Model, x: np.ndarray, T: np.ndarray, movable: np.ndarray,
 def mechanical_temperatures(model: nw.Model, T: np.ndarray, active: np.ndarray) -> np.ndarray:
     """The temperatures (K) the mechanics sees: the solved spheres' own, the unsolved ones' at their smallest
     radius (``Model.unsolved_temperatures``: the verifier's convention for spheres that have no temperature)."""
-    return np.where(active, T, model.unsolved_temperatures())
+    return model.judged_temperatures(T, active)
 
 
 
@@ -678,12 +678,9 @@ def solve_network(model: nw.Model, x: np.ndarray, T: np.ndarray, method: str, to
             # it holds with every sphere at its largest, not at the start's temperatures: start there, loaded,
             # and let the heat balance decide whether it cools out of contact (from the start's temperatures
             # a cooled lattice has no load path to solve on: 'no sphere joined', where the answer is ContactLost)
+            # not loose means a chain above grazing joins the walls at (x_free, T): some sphere is connected
             x, T = x_free, model.radius_extreme_temperatures(largest=True)
             active = wall_connected(model, nw.evaluate(model, nw.search(model, x, T, 0.0), x, T), gmin)
-            if not active.any():
-                raise ConvergenceError(f"{method}: no sphere is joined to the walls at the start, though the "
-                                       "packing at its largest radii carries load", reason="load path",
-                                       iterations=iterations)
         cs = nw.search(model, x, T, margin, active)
         x, T, active, cs, k, lam = _inner(model, cs, active, x, T, method, tol, max_iter, notes)
         iterations += k
@@ -1006,7 +1003,7 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
     frac = 0.5  # of the distance to an extrapolated opening, per approach step
     branched = 0  # stalls at which the path has tried an equilibrium of another branch (MAX_BRANCHES at most)
     path_notes: list[str] = []  # what the path did that its answer should say (each step's answer is new)
-    fresh_failures: list = []  # (parameter value, error) of the solve from the affine start, if it failed
+    fresh_failures: list = []  # (path fraction, error) of each solve from the affine start that failed
     while s < 1.0:
         s_next = min(1.0, s + ds)
         near = _opening_s(last, (s, F), F0)

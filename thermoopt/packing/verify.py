@@ -56,7 +56,7 @@ def verify_packing(model: nw.Model, x: np.ndarray, T: np.ndarray, active: np.nda
     verdict's ``contacts`` is the network's ``Evaluation`` at the state.
     """
     x = np.asarray(x, dtype=float)
-    Tn = np.where(active, T, model.unsolved_temperatures())  # a rattler at its smallest radius
+    Tn = model.judged_temperatures(T, active)  # a rattler at its smallest radius
     if not (np.isfinite(x).all() and np.isfinite(Tn).all()):
         return not_finite(tol)
     ev = nw.evaluate(model, nw.search(model, x, Tn, 0.0), x, Tn)
