@@ -162,3 +162,18 @@ def test_a_saddle_lattice_between_side_walls_cooled_near_its_opening_is_solved_n
     r = thermoopt.solve(scene)
     assert r.converged and 0 < r.force < 1.0
     assert any(w.startswith("unstable equilibrium") for w in r.warnings)
+
+
+def test_a_saddle_lattice_cooled_past_where_its_saddles_end_is_contact_lost():
+    # the same lattice cooled to 200 K: minimising the energy at the scene's temperatures lets every sphere go,
+    # and the loaded states the dT path follows are saddles that end near 227.5 K: no stable state carries
+    # load, a verdict (ContactLost) rather than the solver's failure to follow the saddles further
+    scene = thermoopt.Scene.from_dict(
+        {"packing": {"lattice": "bcc", "cells": [2, 2, 2], "radius": 1e-3, "material": SS304, "sides": "walls"},
+         "load": {"strain": 0.002, "t_cold": 300.0, "t_hot": 200.0, "h_wall": 1e6}})
+    with pytest.raises(thermoopt.ContactLost, match="no stable loaded equilibrium found") as err:
+        thermoopt.solve(scene)
+    assert err.value.info["unstable_path"]
+    stop = float(err.value.info["stopped_at"].split("=")[1].split()[0])
+    assert 200.0 < stop < 240.0  # the saddles carry load well below t_cold, and end before the scene's t_hot
+    assert "saddles of the energy" in str(err.value)

@@ -506,7 +506,7 @@ def _load_path(model, x, T, tol, max_iter, method, iterations, span: bool = Fals
         _, loose = prove_loose(model, x, tol, max_iter)
         if loose:
             raise ContactLost(LOOSE, method=method, iterations=iterations, loose=True)
-        raise ContactLost(LETS_GO, method=method, iterations=iterations)
+        raise ContactLost(LETS_GO, method=method, iterations=iterations, lets_go=True)
     return keep
 
 
@@ -882,24 +882,36 @@ def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
     mode = opts["continuation"]
     path = "strain" if mode == "strain" else ("dT" if mode in ("auto", "dT") and scene.dT != 0 else None)
     proven = None  # the direct solve's proof that the packing is loose, which a path only locates
+    lets_go = None  # its finding that the energy minimum at the scene's temperatures carries nothing
     try:
         return _attempt(scene, model, x, T, opts, order)
     except ContactLost as exc:
         if path is None:
             raise
         first, proven = "contact lost", (exc if exc.info.get("loose") else None)
+        lets_go = exc if exc.info.get("lets_go") else None
     except ConvergenceError as exc:
         if path is None:
             raise
         first = str(exc)
     try:
         return _follow_path(scene, model, opts, order, path, first)
-    except ConvergenceError:
+    except ConvergenceError as exc:
         # loose at the scene's largest radii is a verdict on the scene; the path would have located where it
         # opens, and failing to is no answer (a random packing 2 % too tall for its walls: a minimisation
         # creeping to its budget on the strain path)
         if proven is not None:
             raise proven from None
+        if lets_go is not None and exc.info.get("saddle"):
+            # the stable state at the scene's temperatures carries nothing, and the loaded states the path
+            # followed are unstable: no equilibrium a real packing could hold carries load there (a frictionless
+            # bcc lattice between side walls cooled at strain 0.002: saddles from dT = 0, ending at 227.5 K)
+            raise ContactLost(f"no stable loaded equilibrium found: {lets_go}; the loaded equilibria followed "
+                              f"from dT = 0 are unstable (saddles of the energy, lowest stiffness eigenvalue "
+                              f"{exc.info['min_eigenvalue']:.3g} of its largest diagonal entry) and end at "
+                              f"{exc.info['stopped_at']} (F = {exc.info['force']:.4g} N): {exc}",
+                              method="continuation", iterations=exc.info.get("iterations"), unstable_path=True,
+                              stopped_at=exc.info["stopped_at"]) from None
         raise
 
 
@@ -1072,10 +1084,13 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
                                   method="continuation", iterations=a.iterations,
                                   opening={"s": s_zero, "parameter": label[0], "value": value_at(s_zero),
                                            "contacts": [], "load_path_lost": True}) from None
+            # where the path followed unstable equilibria, run() may know that no stable one carries load
+            ended = dict(reason="continuation", iterations=a.iterations, stopped_at=where, force=F,
+                         saddle=a.min_eigenvalue is not None and a.min_eigenvalue < UNSTABLE,
+                         min_eigenvalue=a.min_eigenvalue)
             if explains:
                 raise ConvergenceError(f"continuation in {name} stops at {where}: {opening['message']}, so the "
-                                       f"solver fails to follow a rearrangement ({exc})", reason="continuation",
-                                       iterations=a.iterations) from None
+                                       f"solver fails to follow a rearrangement ({exc})", **ended) from None
             if isinstance(exc, ContactLost):
                 raise ContactLost(f"continuation in {name} stops at {where} (F = {F:.4g} N): {exc}",
                                   method="continuation", iterations=a.iterations) from None
@@ -1086,7 +1101,7 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
             raise ConvergenceError(f"continuation in {name} stops at {where} with the hot-wall force still "
                                    f"{F:.4g} N ({F / F0:.3g} of its start) and no contact about to open: the solver "
                                    f"fails there ({exc}), which is no proof that the load path opens{other}",
-                                   reason="continuation", iterations=a.iterations) from None
+                                   **ended) from None
         b.iterations += a.iterations
         last, frac = (s, m_a, a, F), 0.5
         a, s, m_a = b, s_next, m
