@@ -177,3 +177,57 @@ def test_a_saddle_lattice_cooled_past_where_its_saddles_end_is_contact_lost():
     stop = float(err.value.info["stopped_at"].split("=")[1].split()[0])
     assert 200.0 < stop < 240.0  # the saddles carry load well below t_cold, and end before the scene's t_hot
     assert "saddles of the energy" in str(err.value)
+
+
+def _snapping(real, t_snap):
+    """A stand-in ``_attempt`` for an fcc cell that snaps loose below ``t_snap``: every solve there lets every
+    sphere go, as minimising a barely jammed packing does once its loaded minimum has ended."""
+
+    def attempt(scene_, model, x, T, opts, order):
+        if model.t_hot < t_snap:
+            raise ContactLost("stand-in: minimising lets every sphere go", lets_go=True)
+        return real(scene_, model, x, T, opts, order)
+
+    return attempt
+
+
+def test_a_packing_that_snaps_loose_with_load_on_it_is_contact_lost_where_the_path_locates_it(monkeypatch):
+    # the followed equilibrium carries most of its load up to where it ends, and minimising from it just beyond
+    # frees every sphere (120 relaxed random spheres: 70 N at 259.13 K, nothing from 259.11 K); the path
+    # refines its steps below MIN_STEP to bracket the snap, tries the affine start there, and reports a collapse
+    scene = _fcc({"strain": 0.005, "t_cold": 300.0, "t_hot": 270.0, "h_wall": 1e6})
+    t_snap = 287.3
+    fresh = []
+    real_fresh = sv._fresh_attempt
+    monkeypatch.setattr(sv, "_attempt", _snapping(sv._attempt, t_snap))
+    monkeypatch.setattr(sv, "_fresh_attempt", lambda *a: fresh.append(a[1].t_hot) or real_fresh(*a))
+    with pytest.raises(ContactLost, match="the packing collapses between") as err:
+        thermoopt.solve(scene)
+    opening = err.value.info["opening"]
+    assert opening["collapse"] and opening["load_path_lost"] and opening["contacts"] == []
+    assert opening["value"] < t_snap <= opening["held"]
+    assert opening["held"] - opening["value"] <= 2 * 30.0 * sv.COLLAPSE_STEP  # finer than MIN_STEP's 0.47 K
+    assert fresh and all(t < t_snap for t in fresh)  # another equilibrium was looked for before the verdict
+    assert "of its start" in str(err.value)
+
+
+def test_a_path_that_stalls_without_letting_go_keeps_its_step_floor(monkeypatch):
+    # the finer steps are for a branch that lets go; a stall from ConvergenceErrors alone still stops at MIN_STEP
+    scene = _fcc({"strain": 0.002, "t_cold": 300.0, "t_hot": 250.0, "h_wall": 1e6})
+    tried, solved = [], []
+    real = sv._attempt
+
+    def attempt(scene_, model, x, T, opts, order):
+        if model.t_hot < 290.0:
+            tried.append(model.t_hot)
+            raise ConvergenceError("stand-in: the followed equilibrium ends here", reason="test")
+        a = real(scene_, model, x, T, opts, order)
+        solved.append(model.t_hot)
+        return a
+
+    monkeypatch.setattr(sv, "_attempt", attempt)
+    monkeypatch.setattr(sv, "_fresh_attempt", lambda *a: (None, ConvergenceError("stand-in", reason="test")))
+    with pytest.raises(ConvergenceError, match="continuation in dT stops"):
+        thermoopt.solve(scene)
+    last = min(solved)  # the path runs down from 300 K: its last solved state
+    assert tried and min(last - t for t in tried if t != 250.0) >= 50.0 * sv.MIN_STEP * (1 - 1e-9)

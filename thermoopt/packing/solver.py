@@ -995,6 +995,11 @@ LOSS_NEAR, OPENING_GAP, OPENING_FORCE = 1.0, 1e-7, 1e-4
 LET_GO = 1e-2
 #: Stalls of one path at which it tries the equilibrium found from the affine start (``_follow``).
 MAX_BRANCHES = 2
+#: The smallest step (a fraction of the path) once minimising from the followed state, continued, has let every
+#: sphere go: a barely jammed packing can hold most of its load up to where its loaded minimum ends and then snap
+#: loose (120 relaxed random spheres cooled at strain 0.002: 70 N at 259.125 K, nothing from 259.11 K, where
+#: MIN_STEP, 1.6 K on that path, stopped it 1.8 K short with 73 N and a ConvergenceError).
+COLLAPSE_STEP = MIN_STEP / 64
 
 
 def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tuple, name: str) -> Answer:
@@ -1016,6 +1021,8 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
     branched = 0  # stalls at which the path has tried an equilibrium of another branch (MAX_BRANCHES at most)
     path_notes: list[str] = []  # what the path did that its answer should say (each step's answer is new)
     fresh_failures: list = []  # (path fraction, error) of each solve from the affine start that failed
+    let_go_at = None  # path fraction of the latest failure from the followed state that let every sphere go
+    floor = MIN_STEP  # the smallest step; COLLAPSE_STEP once the followed branch has let go
     while s < 1.0:
         s_next = min(1.0, s + ds)
         near = _opening_s(last, (s, F), F0)
@@ -1031,13 +1038,17 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
         try:
             b = _attempt(scene, m, x, _fill_T(m, x, T), opts, order)
         except NoEquilibrium as exc:
+            if isinstance(exc, ContactLost) and not approach:
+                # minimising from the followed state, continued, freed every sphere: the branch may end in a
+                # collapse, which the path locates with finer steps (``COLLAPSE_STEP``)
+                let_go_at, floor = s_next, COLLAPSE_STEP
             if approach and not beyond:
                 frac /= 2  # the opening comes earlier than extrapolated: shorter approach steps
                 if frac >= MIN_STEP:
                     continue
             elif not approach:
                 ds /= 2
-                if ds >= MIN_STEP:
+                if ds >= floor:
                     continue
                 # a disordered packing has many equilibria, and the one followed can end where others go on
                 # (120 relaxed random spheres cooled at strain 0.002: the path from dT = 0 stalls at 292.2 K with
@@ -1057,6 +1068,7 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
                                        f"from the affine start at {label[0]} = {value_at(s_next):.6g}{label[1]}")
                     fresh.iterations += a.iterations
                     a, s, m_a, last, F, ds = fresh, s_next, m, None, hot_wall_force(m, fresh), 2 * MIN_STEP
+                    let_go_at, floor = None, MIN_STEP
                     continue
             where = f"{label[0]} = {value_at(s):.6g}{label[1]}"
             opening = _opening(last, (s, m_a, a, F), value_at, label) if last is not None else None
@@ -1084,6 +1096,20 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
                                   method="continuation", iterations=a.iterations,
                                   opening={"s": s_zero, "parameter": label[0], "value": value_at(s_zero),
                                            "contacts": [], "load_path_lost": True}) from None
+            if not approach and let_go_at is not None and let_go_at - s <= MIN_STEP:
+                # the followed equilibrium ends within a step of COLLAPSE_STEP (no solve from it beyond), just
+                # beyond it the minimisation from it frees every sphere, and no equilibrium from the affine
+                # start holds there either: the packing snaps loose with load still on it
+                held, lost = f"{label[0]} = {value_at(s):.6g}{label[1]}", value_at(s_next)
+                raise ContactLost(f"the packing collapses between {held} and {label[0]} = {lost:.6g}{label[1]}: "
+                                  f"the loaded equilibrium followed from {label[0]} = {value_at(0.0):.6g}{label[1]} "
+                                  f"(F = {F:.4g} N at {held}, {F / F0:.3g} of its start) ends there, and "
+                                  f"minimising the energy from it at {label[0]} = {value_at(let_go_at):.6g}"
+                                  f"{label[1]} lets every sphere go: a snap-through of a barely jammed packing, "
+                                  f"not a gradual opening (continuation in {name}; {exc})", method="continuation",
+                                  iterations=a.iterations,
+                                  opening={"s": s_next, "parameter": label[0], "value": lost, "held": value_at(s),
+                                           "contacts": [], "load_path_lost": True, "collapse": True}) from None
             # where the path followed unstable equilibria, run() may know that no stable one carries load
             ended = dict(reason="continuation", iterations=a.iterations, stopped_at=where, force=F,
                          saddle=a.min_eigenvalue is not None and a.min_eigenvalue < UNSTABLE,
