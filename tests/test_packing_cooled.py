@@ -167,16 +167,22 @@ def test_a_saddle_lattice_between_side_walls_cooled_near_its_opening_is_solved_n
 def test_a_saddle_lattice_cooled_past_where_its_saddles_end_is_contact_lost():
     # the same lattice cooled to 200 K: minimising the energy at the scene's temperatures lets every sphere go,
     # and the loaded states the dT path follows are saddles that end near 227.5 K: no stable state carries
-    # load, a verdict (ContactLost) rather than the solver's failure to follow the saddles further
+    # load, a verdict (ContactLost) rather than the solver's failure to follow the saddles further. Which of two
+    # verdicts depends on the process (the rounding decides whether the path's last failure lets go): the path
+    # of saddles (run()), or the let-go opening that the path locates (_follow)
     scene = thermoopt.Scene.from_dict(
         {"packing": {"lattice": "bcc", "cells": [2, 2, 2], "radius": 1e-3, "material": SS304, "sides": "walls"},
          "load": {"strain": 0.002, "t_cold": 300.0, "t_hot": 200.0, "h_wall": 1e6}})
-    with pytest.raises(thermoopt.ContactLost, match="no stable loaded equilibrium found") as err:
+    with pytest.raises(thermoopt.ContactLost) as err:
         thermoopt.solve(scene)
-    assert err.value.info["unstable_path"]
-    stop = float(err.value.info["stopped_at"].split("=")[1].split()[0])
+    info = err.value.info
+    if info.get("unstable_path"):
+        assert "no stable loaded equilibrium found" in str(err.value) and "saddles of the energy" in str(err.value)
+        stop = float(info["stopped_at"].split("=")[1].split()[0])
+    else:
+        assert info["opening"]["load_path_lost"] and "lets go as a whole" in str(err.value)
+        stop = info["opening"]["value"]
     assert 200.0 < stop < 240.0  # the saddles carry load well below t_cold, and end before the scene's t_hot
-    assert "saddles of the energy" in str(err.value)
 
 
 def _snapping(real, t_snap):
@@ -231,3 +237,29 @@ def test_a_path_that_stalls_without_letting_go_keeps_its_step_floor(monkeypatch)
         thermoopt.solve(scene)
     last = min(solved)  # the path runs down from 300 K: its last solved state
     assert tried and min(last - t for t in tried if t != 250.0) >= 50.0 * sv.MIN_STEP * (1 - 1e-9)
+
+
+def test_a_path_that_lets_go_from_far_closes_in_and_goes_on_from_nearer(monkeypatch):
+    # failures are not monotone: a solve that lets go from a state far back can hold from a nearer one (120
+    # relaxed random spheres: 1.6 K steps failing at 260.9 K with 73 N, where closing in follows the load down
+    # to 0.6 N). Stood in for by an fcc cell whose solves below 290 K let go unless started within 0.2 K, less
+    # than the path's smallest step (MIN_STEP, 0.22 K on this 14 K path), and fail from the affine start
+    scene = _fcc({"strain": 0.005, "t_cold": 300.0, "t_hot": 286.0, "h_wall": 1e6})
+    plain = thermoopt.solve(scene)
+    real = sv._attempt
+    followed = {"t": None}
+    failed = []
+
+    def attempt(scene_, model, x, T, opts, order):
+        if model.t_hot < 290.0 and (followed["t"] is None or followed["t"] - model.t_hot > 0.2):
+            failed.append(model.t_hot)
+            raise ContactLost("stand-in: minimising lets every sphere go", lets_go=True)
+        a = real(scene_, model, x, T, opts, order)
+        followed["t"] = model.t_hot
+        return a
+
+    monkeypatch.setattr(sv, "_attempt", attempt)
+    monkeypatch.setattr(sv, "_fresh_attempt", lambda *a: (None, ContactLost("stand-in: it lets go")))
+    r = thermoopt.solve(scene, continuation="dT")
+    assert failed and r.converged
+    assert r.force == pytest.approx(plain.force, rel=1e-8)

@@ -995,10 +995,11 @@ LOSS_NEAR, OPENING_GAP, OPENING_FORCE = 1.0, 1e-7, 1e-4
 LET_GO = 1e-2
 #: Stalls of one path at which it tries the equilibrium found from the affine start (``_follow``).
 MAX_BRANCHES = 2
-#: The smallest step (a fraction of the path) once minimising from the followed state, continued, has let every
-#: sphere go: a barely jammed packing can hold most of its load up to where its loaded minimum ends and then snap
-#: loose (120 relaxed random spheres cooled at strain 0.002: 70 N at 259.125 K, nothing from 259.11 K, where
-#: MIN_STEP, 1.6 K on that path, stopped it 1.8 K short with 73 N and a ConvergenceError).
+#: The bracket (a fraction of the path) to which the path closes in on its nearest failure once minimising from
+#: the followed state, continued, has let every sphere go. MIN_STEP alone gave such paths up too early: 120 relaxed
+#: random spheres cooled at strain 0.002 stopped at 260.9 K with 73 N (1.6 K steps failing, a ConvergenceError);
+#: closing in, the path follows the load down to 0.6 N and locates the opening at 213.4 K. A bracket that closes
+#: with load on the packing is a snap-through (``_follow``: "the packing collapses between ...").
 COLLAPSE_STEP = MIN_STEP / 64
 
 
@@ -1022,7 +1023,8 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
     path_notes: list[str] = []  # what the path did that its answer should say (each step's answer is new)
     fresh_failures: list = []  # (path fraction, error) of each solve from the affine start that failed
     let_go_at = None  # path fraction of the latest failure from the followed state that let every sphere go
-    floor = MIN_STEP  # the smallest step; COLLAPSE_STEP once the followed branch has let go
+    fail_at = None  # once it has: the nearest failure beyond the followed state, which the path closes in on
+    failed_last = False  # whether the last attempt failed (then the next one bisects; after a success it retries)
     while s < 1.0:
         s_next = min(1.0, s + ds)
         near = _opening_s(last, (s, F), F0)
@@ -1031,6 +1033,10 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
             # equilibria exist short of the opening: approach it, and probe just beyond once there
             approach, beyond = True, near - s < OPENING_GAP or F < OPENING_FORCE * F0
             s_next = min(1.0, near + (near - s)) if beyond else s + frac * (near - s)
+        if fail_at is not None and not beyond:
+            # failures are not monotone (one from a state far back may not fail from a nearer one): after a
+            # success retry the nearest failure, after a failure bisect towards it
+            s_next = min(s_next, 0.5 * (s + fail_at) if failed_last else fail_at)
         m = model_at(s_next)
         x = np.array(a.x)
         x[:, 2] *= m.H / m_a.H  # affine predictor when the wall gap changes (strain continuation)
@@ -1038,18 +1044,33 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
         try:
             b = _attempt(scene, m, x, _fill_T(m, x, T), opts, order)
         except NoEquilibrium as exc:
-            if isinstance(exc, ContactLost) and not approach:
-                # minimising from the followed state, continued, freed every sphere: the branch may end in a
-                # collapse, which the path locates with finer steps (``COLLAPSE_STEP``)
-                let_go_at, floor = s_next, COLLAPSE_STEP
-            if approach and not beyond:
+            failed_last = True
+            if isinstance(exc, ContactLost) and not beyond:
+                # minimising from the followed state, continued, freed every sphere short of any opening the path
+                # predicts: the path closes in on where (``COLLAPSE_STEP``), and the branch may end in a collapse
+                let_go_at = s_next
+                if fail_at is None:
+                    fail_at = s_next
+            if fail_at is not None and not beyond:
+                fail_at = min(fail_at, s_next)
+                if fail_at - s > COLLAPSE_STEP:
+                    continue
+            elif approach and not beyond:
                 frac /= 2  # the opening comes earlier than extrapolated: shorter approach steps
                 if frac >= MIN_STEP:
                     continue
             elif not approach:
                 ds /= 2
-                if ds >= floor:
+                if ds >= MIN_STEP:
                     continue
+            # a collapse: the followed equilibrium is not found beyond s (bracketed to COLLAPSE_STEP), and from
+            # it, continued to a point beyond s (within a step, or short of the opening being approached), the
+            # minimisation frees every sphere. Not from a saddle, which is no state a packing holds: run() says
+            # what a path of saddles that ends means
+            saddle = a.min_eigenvalue is not None and a.min_eigenvalue < UNSTABLE
+            collapsing = (not beyond and not saddle and let_go_at is not None and s < let_go_at
+                          and (approach or let_go_at - s <= MIN_STEP))
+            if not approach or collapsing:
                 # a disordered packing has many equilibria, and the one followed can end where others go on
                 # (120 relaxed random spheres cooled at strain 0.002: the path from dT = 0 stalls at 292.2 K with
                 # 96 N, while solves from the affine start hold 131 N at 290 K and 110 N at 280 K): before giving
@@ -1068,7 +1089,7 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
                                        f"from the affine start at {label[0]} = {value_at(s_next):.6g}{label[1]}")
                     fresh.iterations += a.iterations
                     a, s, m_a, last, F, ds = fresh, s_next, m, None, hot_wall_force(m, fresh), 2 * MIN_STEP
-                    let_go_at, floor = None, MIN_STEP
+                    let_go_at, fail_at, frac = None, None, 0.5
                     continue
             where = f"{label[0]} = {value_at(s):.6g}{label[1]}"
             opening = _opening(last, (s, m_a, a, F), value_at, label) if last is not None else None
@@ -1096,23 +1117,22 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
                                   method="continuation", iterations=a.iterations,
                                   opening={"s": s_zero, "parameter": label[0], "value": value_at(s_zero),
                                            "contacts": [], "load_path_lost": True}) from None
-            if not approach and let_go_at is not None and let_go_at - s <= MIN_STEP:
-                # the followed equilibrium ends within a step of COLLAPSE_STEP (no solve from it beyond), just
-                # beyond it the minimisation from it frees every sphere, and no equilibrium from the affine
-                # start holds there either: the packing snaps loose with load still on it
-                held, lost = f"{label[0]} = {value_at(s):.6g}{label[1]}", value_at(s_next)
+            if collapsing:
+                # the followed equilibrium ends (no solve from it beyond s, bracketed to COLLAPSE_STEP), the
+                # minimisation from it just beyond frees every sphere, and no equilibrium from the affine start
+                # holds there either: the packing snaps loose with load still on it
+                held, lost = f"{label[0]} = {value_at(s):.6g}{label[1]}", value_at(let_go_at)
                 raise ContactLost(f"the packing collapses between {held} and {label[0]} = {lost:.6g}{label[1]}: "
                                   f"the loaded equilibrium followed from {label[0]} = {value_at(0.0):.6g}{label[1]} "
-                                  f"(F = {F:.4g} N at {held}, {F / F0:.3g} of its start) ends there, and "
-                                  f"minimising the energy from it at {label[0]} = {value_at(let_go_at):.6g}"
-                                  f"{label[1]} lets every sphere go: a snap-through of a barely jammed packing, "
-                                  f"not a gradual opening (continuation in {name}; {exc})", method="continuation",
+                                  f"(F = {F:.4g} N at {held}, {F / F0:.3g} of its start) is not found beyond it, "
+                                  f"and minimising the energy from it at {label[0]} = {lost:.6g}{label[1]} lets "
+                                  f"every sphere go: a snap-through of a barely jammed packing, not a gradual "
+                                  f"opening (continuation in {name}; {exc})", method="continuation",
                                   iterations=a.iterations,
-                                  opening={"s": s_next, "parameter": label[0], "value": lost, "held": value_at(s),
+                                  opening={"s": let_go_at, "parameter": label[0], "value": lost, "held": value_at(s),
                                            "contacts": [], "load_path_lost": True, "collapse": True}) from None
             # where the path followed unstable equilibria, run() may know that no stable one carries load
-            ended = dict(reason="continuation", iterations=a.iterations, stopped_at=where, force=F,
-                         saddle=a.min_eigenvalue is not None and a.min_eigenvalue < UNSTABLE,
+            ended = dict(reason="continuation", iterations=a.iterations, stopped_at=where, force=F, saddle=saddle,
                          min_eigenvalue=a.min_eigenvalue)
             if explains:
                 raise ConvergenceError(f"continuation in {name} stops at {where}: {opening['message']}, so the "
@@ -1129,7 +1149,9 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
                                    f"fails there ({exc}), which is no proof that the load path opens{other}",
                                    **ended) from None
         b.iterations += a.iterations
-        last, frac = (s, m_a, a, F), 0.5
+        last, frac, failed_last = (s, m_a, a, F), 0.5, False
+        if fail_at is not None and s_next >= fail_at:  # the nearest failure solved from nearer: no bracket
+            fail_at = None
         a, s, m_a = b, s_next, m
         F = hot_wall_force(m, a)
         ds = min(2 * ds, 0.5)
