@@ -1,7 +1,8 @@
 """Stability map of the packing solver: what ``thermoopt.solve`` answers over strain x wall temperature.
 
 For each packing (sc, bcc, fcc, square, hex lattices and a small random
-packing, SS304, periodic sides, t_cold = t_ref = 300 K) and each point of a
+packing, SS304, t_cold = t_ref = 300 K, each with periodic sides and between
+side walls that touch its outer spheres) and each point of a
 strain x t_hot grid (cooled, dT = 0 and heated), the default strategy is run
 and its answer classified:
 
@@ -44,18 +45,23 @@ CLASSES = ("stable", "saddle", "lost (checked)", "lost (unchecked)", "no converg
 COLOURS = ("#2ca02c", "#98df8a", "#9ecae1", "#9467bd", "#ff7f0e", "#d62728")
 
 
+#: Side conditions mapped, and the suffix of their packings' names (periodic ones keep the plain names).
+SIDES = {"periodic": "", "walls": ", side walls"}
+
+
 def scenes(quick: bool = False) -> dict:
     """{name: function (strain, t_hot) -> scene} of the packings mapped."""
     out = {}
-    for lat, cells in LATTICES.items():
-        base = {"packing": {"lattice": lat, "cells": cells, "radius": 1e-3, "material": "SS304"}}
-        out[f"{lat} {'x'.join(map(str, cells))}"] = (
-            lambda strain, t_hot, base=base: thermoopt.Scene.from_dict(
-                {**base, "load": {**LOAD, "strain": strain, "t_hot": t_hot}}))
-    if not quick:
-        p = random_packing(30, 1e-3, spread=0.2, seed=1, method="relax")
-        out["random N=30"] = lambda strain, t_hot: PackingScene.from_packing(
-            p, {**LOAD, "strain": strain, "t_hot": t_hot})
+    for sides, suffix in SIDES.items():
+        for lat, cells in LATTICES.items():
+            base = {"packing": {"lattice": lat, "cells": cells, "radius": 1e-3, "material": "SS304", "sides": sides}}
+            out[f"{lat} {'x'.join(map(str, cells))}{suffix}"] = (
+                lambda strain, t_hot, base=base: thermoopt.Scene.from_dict(
+                    {**base, "load": {**LOAD, "strain": strain, "t_hot": t_hot}}))
+        if not quick:
+            p = random_packing(30, 1e-3, spread=0.2, seed=1, method="relax", sides=sides)
+            out[f"random N=30{suffix}"] = lambda strain, t_hot, p=p: PackingScene.from_packing(
+                p, {**LOAD, "strain": strain, "t_hot": t_hot})
     return out
 
 
@@ -116,9 +122,18 @@ def chart(results: dict, path: str) -> None:
     from matplotlib.patches import Patch
 
     names = list(results)
-    fig, axes = plt.subplots(1, len(names), figsize=(2.6 * len(names), 3.2), sharey=True)
-    axes = np.atleast_1d(axes)
-    for ax, name in zip(axes, names):
+    # one row per side condition
+    rows_of = [[n for n in names if n.endswith(suffix) and (suffix or not any(
+        n.endswith(x) for x in SIDES.values() if x))] for suffix in SIDES.values()]
+    rows_of = [r for r in rows_of if r]
+    ncol = max(len(r) for r in rows_of)
+    fig, grid_axes = plt.subplots(len(rows_of), ncol, figsize=(2.6 * ncol, 3.0 * len(rows_of) + 0.4),
+                                  sharey=True, squeeze=False)
+    placed = [(grid_axes[i, j], name) for i, row in enumerate(rows_of) for j, name in enumerate(row)]
+    for i, row in enumerate(rows_of):
+        for j in range(len(row), ncol):
+            grid_axes[i, j].set_visible(False)
+    for ax, name in placed:
         rows = results[name]
         strains = sorted({r["strain"] for r in rows})
         t_hots = sorted({r["t_hot"] for r in rows})
@@ -131,16 +146,17 @@ def chart(results: dict, path: str) -> None:
         ax.set_yticks(range(len(strains)), [f"{e:g}" for e in strains], fontsize=7)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("t_hot (K), t_cold = 300 K", fontsize=7)
-    axes[0].set_ylabel("strain")
+    for i in range(len(rows_of)):
+        grid_axes[i, 0].set_ylabel("strain")
     fig.legend(handles=[Patch(color=c, label=k) for k, c in zip(CLASSES, COLOURS)], loc="lower center", ncol=6,
                fontsize=7, frameon=False)
-    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     fig.savefig(path, dpi=130)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="half the grid, lattices only")
+    ap.add_argument("--quick", action="store_true", help="half the grid, lattices only (both side conditions)")
     ap.add_argument("--out", default=os.path.join("docs", "img", "packing_stability.png"))
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
