@@ -122,10 +122,9 @@ def chart(results: dict, path: str) -> None:
     from matplotlib.patches import Patch
 
     names = list(results)
-    # one row per side condition
-    rows_of = [[n for n in names if n.endswith(suffix) and (suffix or not any(
-        n.endswith(x) for x in SIDES.values() if x))] for suffix in SIDES.values()]
-    rows_of = [r for r in rows_of if r]
+    # one row per side condition (a name without a side suffix is periodic)
+    side = {n: next((k for k, x in SIDES.items() if x and n.endswith(x)), "periodic") for n in names}
+    rows_of = [r for r in ([n for n in names if side[n] == k] for k in SIDES) if r]
     ncol = max(len(r) for r in rows_of)
     fig, grid_axes = plt.subplots(len(rows_of), ncol, figsize=(2.6 * ncol, 3.0 * len(rows_of) + 0.4),
                                   sharey=True, squeeze=False)
