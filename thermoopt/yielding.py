@@ -51,11 +51,17 @@ def warnings(scene, P: dict, c: dict, T=None) -> list[str]:
         return []
     with np.errstate(invalid="ignore"):
         ratio = pressure_ratio(cached, c)
+    return beyond_yield(ratio, lambda j: contact_name(j, scene.n))
+
+
+def beyond_yield(ratio: np.ndarray, name) -> list[str]:
+    """The one-line warning from every contact's p0 / p_y (NaN where p_y is unknown), or []; ``name(j)``
+    names contact j. Chains and packings word it alike."""
     over = np.isfinite(ratio) & (ratio > 1)
     n_over = int(np.count_nonzero(over))
     if not n_over:
         return []
     j = int(np.where(over, ratio, -np.inf).argmax())  # the first largest of the contacts above p_y
     return [f"contacts beyond yield under the elastic law: Hertz's peak pressure p0 reaches {ratio[j]:.3g} p_y "
-            f"(contact {contact_name(j, scene.n)}; {n_over} of {len(ratio)} contacts above p_y); "
+            f"(contact {name(j)}; {n_over} of {len(ratio)} contacts above p_y); "
             f"[model] contact = \"thornton-ning\" models the plastic contacts"]

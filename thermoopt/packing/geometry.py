@@ -94,5 +94,6 @@ class Packing:
 
     def per_particle(self, field_name: str) -> np.ndarray:
         """A material constant (E, nu, k, alpha, ...) of every sphere, from its material."""
-        values = np.array([getattr(mat, field_name) for mat in self.materials], dtype=float)
+        values = np.array([np.nan if getattr(mat, field_name) is None else getattr(mat, field_name)
+                           for mat in self.materials], dtype=float)  # an optional constant (p_y) may be absent
         return values[self.material]

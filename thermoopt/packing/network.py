@@ -50,6 +50,8 @@ class Model(WallLoad):
 
     packing: Packing
     law: contacts.ContactLaw
+    #: gamma_max of every contact loaded so far (a law with history, e.g. Thornton-Ning); None: none loaded.
+    history: "ContactHistory | None" = None
     F_s: float = 1.0
     Q_s: float = 1.0
     ell: float = 1.0
@@ -60,6 +62,7 @@ class Model(WallLoad):
         p = self.packing
         derived = {"R_ref": p.radii, **{name: p.per_particle(name) for name in ("alpha", "E", "nu", "k")}}
         derived["E_g"] = laws.ghost_modulus(derived["E"], derived["nu"])
+        derived["p_y"] = p.per_particle("p_y")  # NaN for a material without one
         derived["H"] = (1 - self.strain) * p.H0
         derived["axes"] = (0, 2) if p.dim == 2 else (0, 1, 2)
         derived["periodic_axes"] = () if not p.periodic else ((0,) if p.dim == 2 else (0, 1))
@@ -233,7 +236,88 @@ def _derivative(f, x, rel=_REL_STEP):
     return np.where(h > 0, (f(x + safe) - f(x - safe)) / (2 * safe), 0.0)
 
 
-def law_at(law, gamma, R_star, E_star, conductance, derivatives: bool | str):
+class ContactHistory:
+    """gamma_max (m), the largest overlap each contact has had on a load path (a law with ``history``).
+
+    A pair is known by its spheres and periodic image (``_pair_codes``), a
+    wall contact by its sphere and wall, so a contact keeps its history
+    through every new contact search; a contact not in it has never been
+    loaded (gamma_max = 0). Immutable: ``updated`` returns a new one.
+    """
+
+    def __init__(self, pairs: dict | None = None, walls: dict | None = None):
+        self._pairs = _Sorted(pairs or {})
+        self._walls = _Sorted(walls or {})
+
+    def __len__(self) -> int:
+        return len(self._pairs.codes) + len(self._walls.codes)
+
+    def at(self, model: "Model", cs: "ContactSet") -> tuple[np.ndarray, np.ndarray]:
+        """(gamma_max of cs's pairs, of its wall contacts), 0 for contacts never loaded."""
+        return (self._pairs.lookup(_pair_codes(model, cs)),
+                self._walls.lookup(cs.wall_i.astype(np.int64) * len(WALL_KINDS) + cs.wall_kind))
+
+    def updated(self, model: "Model", ev: "Evaluation") -> "ContactHistory":
+        """The history after the converged state ``ev``: each contact's gamma_max raised to its overlap."""
+        cs = ev.cs
+        pairs = self._pairs.merged(_pair_codes(model, cs), ev.gamma)
+        walls = self._walls.merged(cs.wall_i.astype(np.int64) * len(WALL_KINDS) + cs.wall_kind, ev.w_gamma)
+        out = ContactHistory()
+        out._pairs, out._walls = pairs, walls
+        return out
+
+
+class _Sorted:
+    """int64 codes (sorted) -> float values, looked up and merged vectorised."""
+
+    def __init__(self, table: dict):
+        self.codes = np.array(sorted(table), dtype=np.int64)
+        self.values = np.array([table[k] for k in self.codes], dtype=float)
+
+    def lookup(self, codes: np.ndarray) -> np.ndarray:
+        if not len(self.codes):
+            return np.zeros(len(codes))
+        at = np.minimum(np.searchsorted(self.codes, codes), len(self.codes) - 1)
+        return np.where(self.codes[at] == codes, self.values[at], 0.0)
+
+    def merged(self, codes: np.ndarray, gamma: np.ndarray) -> "_Sorted":
+        old = self.lookup(codes)
+        loaded = gamma > old  # only a contact whose overlap passes its gamma_max changes
+        table = dict(zip(self.codes.tolist(), self.values.tolist()))
+        table.update(zip(codes[loaded].tolist(), gamma[loaded].tolist()))
+        return _Sorted(table)
+
+
+def _pair_codes(model: "Model", cs: "ContactSet") -> np.ndarray:
+    """One int64 per pair, the same for the same two spheres and image in any search (i < j or not)."""
+    img = np.round(cs.shift / np.where(model.box > 0, model.box, 1)).astype(np.int64)
+    lo, hi = np.minimum(cs.i, cs.j).astype(np.int64), np.maximum(cs.i, cs.j).astype(np.int64)
+    img = np.where((cs.i <= cs.j)[:, None], img, -img)  # the image of j seen from i, or of i from j
+    code = (img[:, 0] + 1) * 9 + (img[:, 1] + 1) * 3 + (img[:, 2] + 1)
+    return (lo * model.n + hi) * 27 + code
+
+
+def contact_constants(model: "Model", cs: "ContactSet") -> tuple[dict, dict]:
+    """The law's constants beyond E* and R* for cs's pairs and for its wall contacts: ``p_y`` (Pa; a pair
+    the smaller of its two spheres', a wall contact its sphere's) and ``gamma_max`` (m) where the law
+    declares them (``material_fields``, ``history``); ({}, {}) for Hertz."""
+    law = model.law
+    if not (law.material_fields or law.history):
+        return {}, {}
+    hit = model._cache.get("constants")
+    if hit is not None and hit[0] is cs:  # the minimiser evaluates one candidate set many times
+        return hit[1], hit[2]
+    pair, wall = {}, {}
+    if "p_y" in law.material_fields:
+        pair["p_y"] = np.minimum(model.p_y[cs.i], model.p_y[cs.j])
+        wall["p_y"] = model.p_y[cs.wall_i]
+    if "gamma_max" in law.history:
+        pair["gamma_max"], wall["gamma_max"] = (model.history or ContactHistory()).at(model, cs)
+    model._cache["constants"] = (cs, pair, wall)
+    return pair, wall
+
+
+def law_at(law, gamma, R_star, E_star, conductance, derivatives: bool | str, extra: dict | None = None):
     """F (N), a (m), G (W/K), energy (J) of each contact and, with ``derivatives``, dF/dgamma,
     dF/dR*, dG/dgamma, dG/dR* (``derivatives="stiffness"``: dF/dgamma only, all that the
     mechanics at frozen temperatures needs). ``conductance(a)`` gives G from the contact radius.
@@ -241,7 +325,7 @@ def law_at(law, gamma, R_star, E_star, conductance, derivatives: bool | str):
     The law gives F, a, its energy and dF/dgamma; the rest are central
     differences (relative error ~1e-10: Newton's Jacobian, never the residual).
     """
-    c = {"E_star": E_star, "R_star": R_star}
+    c = {"E_star": E_star, "R_star": R_star, **(extra or {})}
     F = law.force(gamma, c)
     closed = gamma > 0
     a = law.radius(gamma, c)
@@ -250,12 +334,12 @@ def law_at(law, gamma, R_star, E_star, conductance, derivatives: bool | str):
     if derivatives:
         out["dF_dg"] = law.stiffness(gamma, c)
     if derivatives and derivatives != "stiffness":
-        out["dF_dR"] = _derivative(lambda r: law.force(gamma, {"E_star": E_star, "R_star": r}), R_star)
+        out["dF_dR"] = _derivative(lambda r: law.force(gamma, {**c, "R_star": r}), R_star)
         g_pos = np.where(closed, gamma, 0.0)
         out["dG_dg"] = np.where(closed, _derivative(
             lambda g: conductance(law.radius(g, c)), g_pos), 0.0)
         out["dG_dR"] = np.where(closed, _derivative(
-            lambda r: conductance(law.radius(gamma, {"E_star": E_star, "R_star": r})), R_star), 0.0)
+            lambda r: conductance(law.radius(gamma, {**c, "R_star": r})), R_star), 0.0)
     return out
 
 
@@ -309,7 +393,8 @@ def evaluate(model: Model, cs: ContactSet, x: np.ndarray, T: np.ndarray,
     gamma = R[i] + R[j] - dist
     R_star = laws.effective_radius(R[i], R[j])
     E_star, k_star = pair_modulus(model, i, j)
-    pl = law_at(law, gamma, R_star, E_star, lambda a: laws.pair_conductance(a, k_star), derivatives)
+    extra, wall_extra = contact_constants(model, cs)
+    pl = law_at(law, gamma, R_star, E_star, lambda a: laws.pair_conductance(a, k_star), derivatives, extra)
     Q = pl["G"] * (T[i] - T[j])
     N = model.n
     force = np.zeros((N, 3))
@@ -344,7 +429,7 @@ def evaluate(model: Model, cs: ContactSet, x: np.ndarray, T: np.ndarray,
             k_s, h = model.k[s], model.wall_h(kind)
             cond = lambda a, k_s=k_s, h=h: laws.wall_conductance(a, k_s, h)
             w_Tw[sel] = model.wall_temperature(kind)
-        out = law_at(law, g, R[s] / 2, model.E_g[s], cond, derivatives)
+        out = law_at(law, g, R[s] / 2, model.E_g[s], cond, derivatives, {k: v[sel] for k, v in wall_extra.items()})
         for key in wl:
             if key in out:
                 wl[key][sel] = out[key]

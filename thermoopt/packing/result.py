@@ -64,6 +64,8 @@ class PackingResult(ResultBase):
             "network": q.get("stats"),
             "warnings": list(self.warnings),
         }
+        if self.path is not None:
+            out["path"] = [dict(e) for e in self.path]
         if not self.converged:
             out["message"] = self.message
         return out

@@ -51,8 +51,16 @@ class PackingScene(WallLoad):
     contact: str = contact_laws.DEFAULT
     sweep_table: Mapping | None = field(default=None, repr=False)
     cma_options: Mapping = field(default_factory=dict, repr=False)
+    #: The [load] path entries (each some of strain, t_cold, t_hot), followed in order after the load.
+    load_path: tuple = field(default=(), repr=False)
+    #: The contact history (``network.ContactHistory``) a step of a load path starts from; None: unloaded.
+    history: Any = field(default=None, repr=False)
 
     is_packing = True
+
+    def path_states(self) -> list[tuple[float, float, float]]:
+        """(strain, t_cold, t_hot) after each entry of the load path, in order (empty without a path)."""
+        return chain_scene._states(self.load_path, (self.strain, self.t_cold, self.t_hot))
 
     @property
     def n(self) -> int:
@@ -113,11 +121,22 @@ class PackingScene(WallLoad):
                                       tuple(contact_laws.LAWS))
         packing, spec = (packing, {"sides": packing.sides}) if packing is not None else _packing(pk, source)
         alpha = packing.per_particle("alpha")
-        chain_scene.check_thermal_change(alpha, load["t_cold"], load["t_hot"], load["t_ref"], False)
+        load_path = chain_scene._load_path(data["load"].get("path", []), (load["strain"], load["t_cold"], load["t_hot"]))
+        for _, t_cold, t_hot in [(None, load["t_cold"], load["t_hot"])] + chain_scene._states(
+                load_path, (load["strain"], load["t_cold"], load["t_hot"])):
+            chain_scene.check_thermal_change(alpha, t_cold, t_hot, load["t_ref"], False)
+        law = contact_laws.get(contact)
+        for name in law.material_fields:  # a constant the law needs and a material lacks: named here, not mid-solve
+            missing = sorted({m.name for m in packing.materials if getattr(m, name, None) is None})
+            if missing:
+                raise InvalidScene(f"[model] contact = {contact!r} needs the material constant {name} (Pa), which "
+                                   f"material {missing[0]!r} does not give; allowed: a material with {name} > 0, "
+                                   f"e.g. an inline table {{ E = ..., nu = ..., k = ..., alpha = ..., {name} = ... }}",
+                                   key="model.contact")
         frozen = chain_scene.freeze(data)
         return cls(title=title, packing=packing, solve_options=chain_scene.freeze(solve),
                    spec=chain_scene.freeze(spec), data=frozen, source=source, contact=contact,
-                   sweep_table=frozen.get("sweep"), **load)
+                   sweep_table=frozen.get("sweep"), load_path=load_path, **load)
 
     def replace(self, overrides: Mapping[str, Any] | None = None, **dotted: Any) -> "PackingScene":
         """A new, validated scene with dotted keys changed, e.g. ``{"load.t_hot": 900}``."""

@@ -37,9 +37,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .. import contacts
+from .. import contacts, laws, yielding
+from ..contacts.thornton_ning import peak_pressure
 from ..errors import ContactLost, ConvergenceError, InvalidScene, NoEquilibrium
-from . import linalg
+from . import linalg, loadpath
 from . import network as nw
 
 #: Regularisation of every Newton system, relative to its largest diagonal entry (see the module docstring).
@@ -95,7 +96,7 @@ class Answer:
 
 def build_model(scene, t_hot: float | None = None, strain: float | None = None) -> nw.Model:
     """The network model of a packing scene (optionally at another t_hot or strain, for continuation)."""
-    return nw.scales(nw.Model(scene.packing, contacts.get(scene.contact),
+    return nw.scales(nw.Model(scene.packing, contacts.get(scene.contact), history=getattr(scene, "history", None),
                               **scene.load_fields(strain=strain, t_hot=t_hot)))
 
 
@@ -1268,8 +1269,13 @@ def solve_packing(scene, **options):
     opts.setdefault("on_failure", "raise")
     opts = validate_packing_options(opts)
     model = build_model(scene)
+    path = None
     try:
-        answer = run(scene, model, opts, _guess_state(guess, scene))
+        if loadpath.needed(scene, model):
+            answer, model, path = loadpath.follow(scene, opts, _guess_state(guess, scene),
+                                                  lambda sc, m, g: run(sc, m, opts, g))
+        else:
+            answer = run(scene, model, opts, _guess_state(guess, scene))
         verdict = verify_packing(model, answer.x, answer.T, answer.active, opts["tol"],
                                  grazing_overlap(model, opts["tol"]))
         if not verdict.ok:
@@ -1291,7 +1297,7 @@ def solve_packing(scene, **options):
                          iterations=answer.iterations, residual=verdict.residual,
                          wall_time=time.perf_counter() - t0, warnings=warnings, quantities=q,
                          state=(answer.x, answer.T), min_eigenvalue=answer.min_eigenvalue,
-                         status=verdict.status.name)
+                         status=verdict.status.name, path=path)
 
 
 def _guess_state(guess, scene):
@@ -1348,8 +1354,31 @@ def packing_warnings(model: nw.Model, q: dict, answer: Answer, bound: float) -> 
     if n_r:
         out.append(f"{n_r} of {model.n} spheres are rattlers or in clusters not joined to a wall: not solved, "
                    "T reported as null (indices in 'rattlers')")
+    if model.law.has(contacts.ELASTIC):
+        out += beyond_yield(model, q)
     lam = answer.min_eigenvalue
     if lam is not None and lam < UNSTABLE:
         out.append(f"unstable equilibrium: the stiffness at frozen temperatures has a negative eigenvalue "
                    f"({lam:.3g} of its largest diagonal entry); a saddle of the energy, not a stable packing")
     return out
+
+
+def beyond_yield(model: nw.Model, q: dict) -> list[str]:
+    """One line when an elastic law's answer has contacts beyond yield (p0 > p_y, MODEL.md), else [].
+
+    Per reported contact: Hertz's peak pressure 2 E* a / (pi R*) over the limiting pressure p_y of the
+    materials (a pair the smaller of its two, a wall contact its sphere's, as the Thornton-Ning law takes
+    it); contacts of a material without p_y are not judged."""
+    p_y = model.p_y
+    if not np.isfinite(p_y).any() or not len(q["contact_i"]):
+        return []
+    R, i, j = q["R"], q["contact_i"], q["contact_j"]
+    pair = j >= 0
+    jj = np.where(pair, j, i)
+    E_pair = laws.effective_modulus(model.E[i], model.nu[i], model.E[jj], model.nu[jj])
+    E_star = np.where(pair, E_pair, model.E_g[i])
+    R_star = np.where(pair, laws.effective_radius(R[i], R[jj]), R[i] / 2)
+    with np.errstate(invalid="ignore"):
+        ratio = peak_pressure(E_star, R_star, q["contact_radius"]) / np.where(pair, np.minimum(p_y[i], p_y[jj]), p_y[i])
+    walls = {-1: "cold wall", -2: "hot wall", -3: "side wall"}
+    return yielding.beyond_yield(ratio, lambda k: f"sphere {i[k]} - {walls.get(int(j[k]), f'sphere {j[k]}')}")

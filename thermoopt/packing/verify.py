@@ -38,8 +38,8 @@ def rounding_floor(model: nw.Model, ev: nw.Evaluation, F_ref: float, Q_ref: floa
     """
     eps = np.finfo(float).eps
     size = float(np.abs(ev.x).max()) + float(ev.R.max())
-    kn = model.law.stiffness(ev.gamma, {"E_star": nw.pair_modulus(model, ev.cs.i, ev.cs.j)[0],
-                                        "R_star": ev.R_star}) if len(ev.gamma) else np.zeros(0)
+    kn = model.law.stiffness(ev.gamma, {"E_star": nw.pair_modulus(model, ev.cs.i, ev.cs.j)[0], "R_star": ev.R_star,
+                                        **nw.contact_constants(model, ev.cs)[0]}) if len(ev.gamma) else np.zeros(0)
     fF = float(kn.max()) * 8 * eps * size if len(kn) else 0.0
     Tmax = max(model.t_cold, model.t_hot)
     gmax = max(float(ev.G.max()) if len(ev.G) else 0.0, float(ev.w_G.max()) if len(ev.w_G) else 0.0)
