@@ -77,8 +77,7 @@ def follow(scene, opts: dict, guess, solve_state) -> tuple:
             answer, model, history, state, steps, turns = _plastic_leg(scene, before, target, history, state,
                                                                        solve_state, opts, peak)
         if leg:
-            ev = nw.evaluate(model, nw.search(model, answer.x, model.judged_temperatures(answer.T, answer.active),
-                                              0.0), answer.x, model.judged_temperatures(answer.T, answer.active))
+            ev = _closed(model, answer)
             summaries.append({"converged": True, "force": hot_wall_force(model, answer), "heat": _heat(model, ev, answer),
                               "strain": target[0], "t_cold": target[1], "t_hot": target[2], "steps": steps,
                               "turns": turns})
