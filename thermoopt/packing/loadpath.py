@@ -25,6 +25,7 @@ import dataclasses
 
 import numpy as np
 
+from .. import contacts
 from ..errors import ContactLost, ConvergenceError, NoEquilibrium
 from . import network as nw
 from .verify import verify_packing
@@ -54,7 +55,7 @@ def follow(scene, opts: dict, guess, solve_state) -> tuple:
     from .solver import hot_wall_force
 
     targets = [(scene.strain, scene.t_cold, scene.t_hot)] + list(scene.path_states())
-    plastic = bool(_law(scene).history)
+    plastic = bool(contacts.get(scene.contact).history)
     history = nw.ContactHistory() if plastic else None
     state, before = guess, (0.0, scene.t_ref, scene.t_ref)
     answer = model = None
@@ -83,12 +84,6 @@ def follow(scene, opts: dict, guess, solve_state) -> tuple:
                               "turns": turns})
         before = target
     return answer, model, summaries
-
-
-def _law(scene):
-    from .. import contacts
-
-    return contacts.get(scene.contact)
 
 
 def _at(scene, load: tuple, history):
@@ -180,16 +175,16 @@ def _plastic_leg(scene, start: tuple, target: tuple, history, state, solve_state
                                   map(float, load)))) from None
             raise last_error
         ev = verdict.contacts
-        codes, gamma = _overlaps(model, ev)
+        overlaps = _overlaps(model, ev)
         if rising is not None:
             c, g_before = rising
-            now = _lookup(codes, gamma, c)
+            now = overlaps.lookup(c, missing=-np.inf)  # a contact no longer in the set has opened: it shrank
             turned = int(np.count_nonzero(now < g_before))
             if turned and step > MIN_STEP * (1 + 1e-9):
                 step /= 2
                 continue
             turns += turned
-        rising = _loading(model, ev, history, codes, gamma)
+        rising = _loading(model, ev, history)
         history = history.updated(model, ev)
         answer, model_at, state, lam = trial, model, (trial.x, trial.T, model), lam + step
         opened, peak = False, max(peak, hot_wall_force(model, trial))
@@ -203,23 +198,18 @@ def _closed(model: nw.Model, answer) -> nw.Evaluation:
     return nw.evaluate(model, nw.search(model, answer.x, T, 0.0), answer.x, T)
 
 
-def _overlaps(model: nw.Model, ev: nw.Evaluation) -> tuple[np.ndarray, np.ndarray]:
-    """Codes (pairs, then walls offset past every pair code) and overlaps (m) of ev's contacts."""
-    cs = ev.cs
-    wall = cs.wall_i.astype(np.int64) * len(nw.WALL_KINDS) + cs.wall_kind
-    offset = np.int64(model.n) * model.n * 27
-    return np.concatenate([nw._pair_codes(model, cs), offset + wall]), np.concatenate([ev.gamma, ev.w_gamma])
+def _codes(model: nw.Model, ev: nw.Evaluation) -> np.ndarray:
+    """One code per contact of ev, pairs then walls (``network.contact_codes``, walls offset past every pair)."""
+    pairs, walls = nw.contact_codes(model, ev.cs)
+    return np.concatenate([pairs, np.int64(model.n) * model.n * 27 + walls])
 
 
-def _lookup(codes: np.ndarray, values: np.ndarray, wanted: np.ndarray) -> np.ndarray:
-    """values at ``wanted`` codes; -inf where a contact is not in the set (it has opened: it shrank)."""
-    order = np.argsort(codes)
-    at = np.minimum(np.searchsorted(codes[order], wanted), max(len(codes) - 1, 0))
-    hit = codes[order][at] == wanted if len(codes) else np.zeros(len(wanted), bool)
-    return np.where(hit, values[order][at] if len(codes) else 0.0, -np.inf)
+def _overlaps(model: nw.Model, ev: nw.Evaluation) -> nw._Sorted:
+    """ev's contacts' overlaps (m) by code."""
+    return nw._Sorted(_codes(model, ev), np.concatenate([ev.gamma, ev.w_gamma]))
 
 
-def _loading(model: nw.Model, ev: nw.Evaluation, history, codes: np.ndarray, gamma: np.ndarray):
+def _loading(model: nw.Model, ev: nw.Evaluation, history):
     """(codes, overlaps) of the contacts that have yielded and loaded beyond their gamma_max in the step
     just taken: those whose unloading in the next step is a turn."""
     from ..contacts.thornton_ning import yield_overlap
@@ -231,6 +221,8 @@ def _loading(model: nw.Model, ev: nw.Evaluation, history, codes: np.ndarray, gam
     s = ev.cs.wall_i
     g_y = np.concatenate([yield_overlap(E_p, ev.R_star, extra_p["p_y"]),
                           yield_overlap(model.E_g[s], ev.R[s] / 2, extra_w["p_y"])])
+    codes = _codes(model, ev)
+    gamma = np.concatenate([ev.gamma, ev.w_gamma])
     grew = (gamma > old) & (gamma > g_y)
     return codes[grew], gamma[grew]
 

@@ -239,53 +239,58 @@ def _derivative(f, x, rel=_REL_STEP):
 class ContactHistory:
     """gamma_max (m), the largest overlap each contact has had on a load path (a law with ``history``).
 
-    A pair is known by its spheres and periodic image (``_pair_codes``), a
-    wall contact by its sphere and wall, so a contact keeps its history
+    A contact is known by ``contact_codes`` (a pair by its spheres and
+    periodic image, a wall contact by its sphere and wall), so a contact keeps its history
     through every new contact search; a contact not in it has never been
     loaded (gamma_max = 0). Immutable: ``updated`` returns a new one.
     """
 
-    def __init__(self, pairs: dict | None = None, walls: dict | None = None):
-        self._pairs = _Sorted(pairs or {})
-        self._walls = _Sorted(walls or {})
+    def __init__(self, pairs: "_Sorted | None" = None, walls: "_Sorted | None" = None):
+        self._pairs = pairs or _Sorted()
+        self._walls = walls or _Sorted()
 
     def __len__(self) -> int:
         return len(self._pairs.codes) + len(self._walls.codes)
 
     def at(self, model: "Model", cs: "ContactSet") -> tuple[np.ndarray, np.ndarray]:
         """(gamma_max of cs's pairs, of its wall contacts), 0 for contacts never loaded."""
-        return (self._pairs.lookup(_pair_codes(model, cs)),
-                self._walls.lookup(cs.wall_i.astype(np.int64) * len(WALL_KINDS) + cs.wall_kind))
+        pairs, walls = contact_codes(model, cs)
+        return self._pairs.lookup(pairs), self._walls.lookup(walls)
 
     def updated(self, model: "Model", ev: "Evaluation") -> "ContactHistory":
         """The history after the converged state ``ev``: each contact's gamma_max raised to its overlap."""
-        cs = ev.cs
-        pairs = self._pairs.merged(_pair_codes(model, cs), ev.gamma)
-        walls = self._walls.merged(cs.wall_i.astype(np.int64) * len(WALL_KINDS) + cs.wall_kind, ev.w_gamma)
-        out = ContactHistory()
-        out._pairs, out._walls = pairs, walls
-        return out
+        pairs, walls = contact_codes(model, ev.cs)
+        return ContactHistory(self._pairs.merged(pairs, ev.gamma), self._walls.merged(walls, ev.w_gamma))
 
 
 class _Sorted:
-    """int64 codes (sorted) -> float values, looked up and merged vectorised."""
+    """Unique int64 codes -> float values, kept sorted, looked up and merged vectorised."""
 
-    def __init__(self, table: dict):
-        self.codes = np.array(sorted(table), dtype=np.int64)
-        self.values = np.array([table[k] for k in self.codes], dtype=float)
+    def __init__(self, codes: np.ndarray | None = None, values: np.ndarray | None = None):
+        codes = np.zeros(0, dtype=np.int64) if codes is None else np.asarray(codes, dtype=np.int64)
+        order = np.argsort(codes, kind="stable")
+        self.codes = codes[order]
+        self.values = np.zeros(0) if values is None else np.asarray(values, dtype=float)[order]
 
-    def lookup(self, codes: np.ndarray) -> np.ndarray:
+    def lookup(self, codes: np.ndarray, missing: float = 0.0) -> np.ndarray:
+        """The values at ``codes``, ``missing`` where a code is not held."""
         if not len(self.codes):
-            return np.zeros(len(codes))
+            return np.full(len(codes), missing)
         at = np.minimum(np.searchsorted(self.codes, codes), len(self.codes) - 1)
-        return np.where(self.codes[at] == codes, self.values[at], 0.0)
+        return np.where(self.codes[at] == codes, self.values[at], missing)
 
     def merged(self, codes: np.ndarray, gamma: np.ndarray) -> "_Sorted":
-        old = self.lookup(codes)
-        loaded = gamma > old  # only a contact whose overlap passes its gamma_max changes
-        table = dict(zip(self.codes.tolist(), self.values.tolist()))
-        table.update(zip(codes[loaded].tolist(), gamma[loaded].tolist()))
-        return _Sorted(table)
+        """Each code's value raised to ``gamma`` where that is larger (new codes added)."""
+        loaded = gamma > self.lookup(codes)  # only a contact whose overlap passes its gamma_max changes
+        kept = ~np.isin(self.codes, codes[loaded])
+        return _Sorted(np.concatenate([self.codes[kept], codes[loaded]]),
+                       np.concatenate([self.values[kept], gamma[loaded]]))
+
+
+def contact_codes(model: "Model", cs: "ContactSet") -> tuple[np.ndarray, np.ndarray]:
+    """(one int64 per pair, one per wall contact) naming each contact the same in any search: a pair by its
+    two spheres and periodic image, a wall contact by its sphere and wall."""
+    return _pair_codes(model, cs), cs.wall_i.astype(np.int64) * len(WALL_KINDS) + cs.wall_kind
 
 
 def _pair_codes(model: "Model", cs: "ContactSet") -> np.ndarray:
