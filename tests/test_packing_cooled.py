@@ -185,6 +185,35 @@ def test_a_saddle_lattice_cooled_past_where_its_saddles_end_is_contact_lost():
     assert 200.0 < stop < 240.0  # the saddles carry load well below t_cold, and end before the scene's t_hot
 
 
+def test_a_saddle_path_is_contact_lost_when_the_minimisations_that_end_in_a_failed_line_search_are_not_the_last(
+        monkeypatch):
+    # the same scene on another machine (CI, OpenBLAS's other kernels): the direct solve at 200 K and the path's
+    # last failure beyond 227.52 K ended in failed line searches, not in letting go, and the saddle path was
+    # called the solver's failure. Minimisations from the followed saddles let go just before (227.49 K): with
+    # the saddles, that is evidence enough that no stable state carries load. The stand-in turns exactly those
+    # two let-go verdicts into failed line searches
+    real = sv._attempt
+    replaced = []
+
+    def attempt(scene_, model, *args):
+        try:
+            return real(scene_, model, *args)
+        except ContactLost:
+            if model.t_hot == 200.0 or model.t_hot > 227.5:
+                replaced.append(model.t_hot)
+                raise ConvergenceError("stand-in: no step lowers the residual", reason="line search") from None
+            raise
+
+    monkeypatch.setattr(sv, "_attempt", attempt)
+    scene = thermoopt.Scene.from_dict(
+        {"packing": {"lattice": "bcc", "cells": [2, 2, 2], "radius": 1e-3, "material": SS304, "sides": "walls"},
+         "load": {"strain": 0.002, "t_cold": 300.0, "t_hot": 200.0, "h_wall": 1e6}})
+    with pytest.raises(thermoopt.ContactLost, match="no stable loaded equilibrium found: minimising") as err:
+        thermoopt.solve(scene)
+    assert err.value.info["unstable_path"] and "saddles of the energy" in str(err.value)
+    assert 200.0 in replaced  # the direct solve's let-go verdict was hidden: the path's own one decided
+
+
 def _snapping(real, t_snap):
     """A stand-in ``_attempt`` for an fcc cell that snaps loose below ``t_snap``: every solve there lets every
     sphere go, as minimising a barely jammed packing does once its loaded minimum has ended."""

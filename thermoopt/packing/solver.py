@@ -903,10 +903,15 @@ def run(scene, model: nw.Model, opts: dict, guess=None) -> Answer:
         # creeping to its budget on the strain path)
         if proven is not None:
             raise proven from None
-        if lets_go is not None and exc.info.get("saddle"):
-            # the stable state at the scene's temperatures carries nothing, and the loaded states the path
-            # followed are unstable: no equilibrium a real packing could hold carries load there (a frictionless
-            # bcc lattice between side walls cooled at strain 0.002: saddles from dT = 0, ending at 227.5 K)
+        if exc.info.get("saddle") and (lets_go is not None or exc.info.get("let_go")):
+            # the stable state at the scene's temperatures (or just beyond the path's end) carries nothing, and
+            # the loaded states the path followed are unstable: no equilibrium a real packing could hold carries
+            # load there (a frictionless bcc lattice between side walls cooled at strain 0.002: saddles from
+            # dT = 0, ending at 227.5 K). Which minimisation lets go depends on the rounding: at the scene's
+            # temperatures one may end in a failed line search where the minimisations from the saddles let go
+            if lets_go is None:
+                lets_go = (f"minimising the elastic energy from the followed state at {exc.info['let_go']} lets "
+                           f"every sphere go")
             raise ContactLost(f"no stable loaded equilibrium found: {lets_go}; the loaded equilibria followed "
                               f"from dT = 0 are unstable (saddles of the energy, lowest stiffness eigenvalue "
                               f"{exc.info['min_eigenvalue']:.3g} of its largest diagonal entry) and end at "
@@ -1134,7 +1139,8 @@ def _follow(scene, opts: dict, order: list[str], model_at, value_at, label: tupl
                                            "contacts": [], "load_path_lost": True, "collapse": True}) from None
             # where the path followed unstable equilibria, run() may know that no stable one carries load
             ended = dict(reason="continuation", iterations=a.iterations, stopped_at=where, force=F, saddle=saddle,
-                         min_eigenvalue=a.min_eigenvalue)
+                         min_eigenvalue=a.min_eigenvalue,
+                         let_go=None if let_go_at is None else f"{label[0]} = {value_at(let_go_at):.6g}{label[1]}")
             if explains:
                 raise ConvergenceError(f"continuation in {name} stops at {where}: {opening['message']}, so the "
                                        f"solver fails to follow a rearrangement ({exc})", **ended) from None
