@@ -168,8 +168,9 @@ def test_a_saddle_lattice_cooled_past_where_its_saddles_end_is_contact_lost():
     # the same lattice cooled to 200 K: minimising the energy at the scene's temperatures lets every sphere go,
     # and the loaded states the dT path follows are saddles that end near 227.5 K: no stable state carries
     # load, a verdict (ContactLost) rather than the solver's failure to follow the saddles further. Which of two
-    # verdicts depends on the process (the rounding decides whether the path's last failure lets go): the path
-    # of saddles (run()), or the let-go opening that the path locates (_follow)
+    # routes to it a run takes is not fixed (trust-krylov's subproblem, at these saddles in its hard case,
+    # starts an inverse iteration from a clock-seeded vector: docs/packings.md, "Run to run"): the path of
+    # saddles (run()), or the let-go opening that the path locates (_follow)
     scene = thermoopt.Scene.from_dict(
         {"packing": {"lattice": "bcc", "cells": [2, 2, 2], "radius": 1e-3, "material": SS304, "sides": "walls"},
          "load": {"strain": 0.002, "t_cold": 300.0, "t_hot": 200.0, "h_wall": 1e6}})

@@ -281,9 +281,16 @@ def test_a_second_writer_on_a_running_sweep_is_refused(tmp_path):
             assert q.returncode == 2, q.stderr
             assert len(q.stderr.strip().splitlines()) == 1 and "another thermoopt sweep" in q.stderr
     finally:
-        p.send_signal(signal.SIGINT)
-        p.communicate(timeout=60)
-    assert p.returncode == 130
+        running = p.poll() is None
+        if running:
+            p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    # the refusals name the first writer's live lock, which is what this test is about; on a loaded machine
+    # (CI, two cores) the two refused runs can take longer than the rest of the sweep, which then ends on its own
+    if p.returncode == 0:
+        assert _rows_are_the_grid_in_order(tmp_path / "s.csv") == 2 * NUM
+        return
+    assert running and p.returncode == 130, err
     _rows_are_the_grid_in_order(journal)  # nothing duplicated or interleaved
     with open(journal, "rb") as fh:  # the lock went with the first writer
         fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
