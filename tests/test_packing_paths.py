@@ -99,3 +99,29 @@ def test_a_law_that_needs_p_y_names_the_material_that_lacks_it():
             "load": LOAD}
     with pytest.raises(InvalidScene, match="p_y"):
         Scene.from_dict(data)
+
+
+def test_a_plastic_step_with_history_is_continued_by_the_leg_not_by_a_dt_path_from_dt_0(monkeypatch):
+    # a relaxed random packing heated while compressed under Thornton-Ning: once contacts remember overlaps, a
+    # dT path from dT = 0 at the step's frozen history starts from a packing that carries 1e-10 N (heating
+    # pressed the contacts beyond where dT = 0 leaves them) and failed there after 13 s; the leg halves its
+    # own step instead. This packing still fails (TN on disordered packings: docs/packings.md), but fails as
+    # the leg's failure, in a few seconds
+    from thermoopt.errors import ConvergenceError
+    from thermoopt.packing import solver as sv
+    from thermoopt.packing.random import random_packing
+    from thermoopt.packing.scene import PackingScene
+
+    real = sv.continuation_dT
+
+    def dT_path(scene, opts, order):
+        assert scene.history is None or not len(scene.history), "a dT path from dT = 0 at a plastic history"
+        return real(scene, opts, order)
+
+    monkeypatch.setattr(sv, "continuation_dT", dT_path)
+    p = random_packing(120, 1e-3, spread=0.2, seed=1, method="relax")
+    scene = PackingScene.from_packing(p, {"strain": 0.005, "t_cold": 300.0, "t_hot": 500.0, "h_wall": 1e6},
+                                      model={"contact": "thornton-ning"})
+    with pytest.raises(ConvergenceError) as err:
+        thermoopt.solve(scene)
+    assert "path_at" in err.value.info

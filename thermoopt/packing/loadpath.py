@@ -47,7 +47,8 @@ def needed(scene, model: nw.Model) -> bool:
 def follow(scene, opts: dict, guess, solve_state) -> tuple:
     """(answer, model, summaries) at the last state of the scene's load path.
 
-    ``solve_state(step_scene, model, guess)`` solves one state (``solver.run``); ``guess`` an (x, T) warm
+    ``solve_state(step_scene, model, guess, continuation)`` solves one state (``solver.run``, with the
+    scene's continuation or, ``continuation`` False, none); ``guess`` an (x, T) warm
     start of the first solve or None. ``summaries``: one dict per ``path`` entry (``force``, ``heat``,
     ``converged``, the load reached, ``steps``, ``turns``). Raises the NoEquilibrium of a state that has no
     equilibrium, with the load where it failed in ``info["path_at"]``.
@@ -93,7 +94,7 @@ def _at(scene, load: tuple, history):
                                load_path=(), history=history)
 
 
-def _solve(step_scene, state, solve_state, load, affine: bool = False):
+def _solve(step_scene, state, solve_state, load, affine: bool = False, continuation: bool = True):
     from .solver import build_model, start_state
 
     model = build_model(step_scene)
@@ -102,7 +103,7 @@ def _solve(step_scene, state, solve_state, load, affine: bool = False):
     elif state is not None and len(state) == 3:
         state = _predicted(model, *state)
     try:
-        return model, solve_state(step_scene, model, state)
+        return model, solve_state(step_scene, model, state, continuation)
     except NoEquilibrium as exc:
         exc.info.setdefault("path_at", {"strain": load[0], "t_cold": load[1], "t_hot": load[2]})
         raise
@@ -142,7 +143,11 @@ def _plastic_leg(scene, start: tuple, target: tuple, history, state, solve_state
         load = tuple(a + (lam + step) * (b - a))
         step_scene = _at(scene, load, history)
         try:
-            model, trial = _solve(step_scene, state, solve_state, load, affine=True)
+            # once contacts remember overlaps, the step is solved from the last state alone: a path in dT from
+            # dT = 0 at the step's frozen history unloads the contacts that heating has pressed (a random packing
+            # heated while compressed is loose there, 1e-12 N, and its dT path failed in 25 s where the halved
+            # step converges); the leg's own halving is the continuation
+            model, trial = _solve(step_scene, state, solve_state, load, affine=True, continuation=not len(history))
         except ContactLost as exc:
             if lam + step < 1.0 - 1e-12 and exc.info.get("loose"):
                 lam += step  # nothing carries load yet (a packing with gaps): nothing to remember

@@ -1279,7 +1279,8 @@ def solve_packing(scene, **options):
     try:
         if loadpath.needed(scene, model):
             answer, model, path = loadpath.follow(scene, opts, _guess_state(guess, scene),
-                                                  lambda sc, m, g: run(sc, m, opts, g))
+                                                  lambda sc, m, g, c: run(sc, m, opts if c else
+                                                                          {**opts, "continuation": "none"}, g))
         else:
             answer = run(scene, model, opts, _guess_state(guess, scene))
         verdict = verify_packing(model, answer.x, answer.T, answer.active, opts["tol"],
