@@ -195,19 +195,20 @@ SLOW_SWEEP = ('[solve]\nmethod = "staggered"\n[sweep]\n"load.strain" = [0.01, 0.
 NUM = 120
 
 
-def _slow_sweep(tmp_path, num: int = NUM):
+def _slow_sweep(tmp_path, num: int = NUM, chunk: int | None = None):
     f = tmp_path / "slow.toml"
     f.write_text('[chain]\nn = 10\nradius = 1e-3\nmaterial = "SS304"\n[load]\nstrain = 0.001\nt_cold = 300.0\n'
                  't_hot = 150.0\nh_wall = 1e3\n' + SLOW_SWEEP.replace("num = 1000", f"num = {num}"))
     out = tmp_path / "s.csv"
     # one thread: the chunks run one after the other, so the slow one is still under way at the Ctrl-C
-    p = subprocess.Popen([sys.executable, "-m", "thermoopt", "sweep", str(f), "--out", str(out), "--chunk", str(num),
+    chunk = num if chunk is None else chunk
+    p = subprocess.Popen([sys.executable, "-m", "thermoopt", "sweep", str(f), "--out", str(out), "--chunk", str(chunk),
                           "--threads", "1"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     journal = tmp_path / "s.csv.partial"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:  # wait until the fast chunk is written and the slow one is under way
-        if journal.exists() and journal.read_bytes().count(b"\n") > num:
+        if journal.exists() and journal.read_bytes().count(b"\n") > chunk:
             break
         time.sleep(0.05)
     else:
@@ -272,7 +273,11 @@ def test_second_ctrl_c_interrupts_at_once(tmp_path):
 def test_a_second_writer_on_a_running_sweep_is_refused(tmp_path):
     import fcntl
 
-    p, journal = _slow_sweep(tmp_path)
+    # a grid far longer than the test (2 x 3,000 points, about a minute) in chunks of NUM: the first writer is
+    # still under way when the second ones try, however slow they are to start on a loaded machine (with the
+    # 2 x 120 grid of the Ctrl-C tests it finished first, on CI's two cores, and the second writer succeeded)
+    num = 3000
+    p, journal = _slow_sweep(tmp_path, num=num, chunk=NUM)
     try:
         for extra in (["--resume"], []):
             q = subprocess.run([sys.executable, "-m", "thermoopt", "sweep", str(tmp_path / "slow.toml"),
@@ -281,17 +286,10 @@ def test_a_second_writer_on_a_running_sweep_is_refused(tmp_path):
             assert q.returncode == 2, q.stderr
             assert len(q.stderr.strip().splitlines()) == 1 and "another thermoopt sweep" in q.stderr
     finally:
-        running = p.poll() is None
-        if running:
-            p.send_signal(signal.SIGINT)
+        p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=60)
-    # the refusals name the first writer's live lock, which is what this test is about; on a loaded machine
-    # (CI, two cores) the two refused runs can take longer than the rest of the sweep, which then ends on its own
-    if p.returncode == 0:
-        assert _rows_are_the_grid_in_order(tmp_path / "s.csv") == 2 * NUM
-        return
-    assert running and p.returncode == 130, err
-    _rows_are_the_grid_in_order(journal)  # nothing duplicated or interleaved
+    assert p.returncode == 130, err
+    assert _rows_are_the_grid_in_order(journal, num) > NUM  # nothing duplicated or interleaved
     with open(journal, "rb") as fh:  # the lock went with the first writer
         fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
 
