@@ -145,8 +145,8 @@ def _plastic_leg(scene, start: tuple, target: tuple, history, state, solve_state
         try:
             # once contacts remember overlaps, the step is solved from the last state alone: a path in dT from
             # dT = 0 at the step's frozen history unloads the contacts that heating has pressed (a random packing
-            # heated while compressed is loose there, 1e-12 N, and its dT path failed in 25 s where the halved
-            # step converges); the leg's own halving is the continuation
+            # heated while compressed carried 1e-12 N there, and that path failed after 25-30 s); the leg's own
+            # halving is the continuation
             model, trial = _solve(step_scene, state, solve_state, load, affine=True, continuation=not len(history))
         except ContactLost as exc:
             if lam + step < 1.0 - 1e-12 and exc.info.get("loose"):
