@@ -1382,8 +1382,7 @@ def beyond_yield(model: nw.Model, q: dict) -> list[str]:
     R, i, j = q["R"], q["contact_i"], q["contact_j"]
     pair = j >= 0
     jj = np.where(pair, j, i)
-    E_pair = laws.effective_modulus(model.E[i], model.nu[i], model.E[jj], model.nu[jj])
-    E_star = np.where(pair, E_pair, model.E_g[i])
+    E_star = np.where(pair, nw.pair_modulus(model, i, jj)[0], model.E_g[i])
     R_star = np.where(pair, laws.effective_radius(R[i], R[jj]), R[i] / 2)
     with np.errstate(invalid="ignore"):
         ratio = peak_pressure(E_star, R_star, q["contact_radius"]) / np.where(pair, np.minimum(p_y[i], p_y[jj]), p_y[i])
